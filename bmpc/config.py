@@ -1,0 +1,292 @@
+"""Every parameter of bmpc in one place: Table II of the paper plus the choices the paper leaves open.
+
+Frame (the paper's): x along the road, y across it, metres and seconds. AVs drive toward -x on the
+lane centred at y = -1.75 (lane width 3.5 m, road y in [-3.5, 3.5]). The crosswalk is centred at
+x = 0. The pedestrian walks toward +x on the sidewalk at y = -4.0 (0.5 m from the near curb at
+y = -3.5), crosses toward +y over both lanes, and walks away toward +x on the far sidewalk.
+
+A configuration is a frozen tree of dataclasses. ``load_config`` reads an optional TOML file and
+``key=value`` overrides (dotted keys, e.g. ``mpc.w_speed=0.02``); unknown keys and out-of-range
+values raise :class:`ConfigError`. ``config_hash`` is a stable digest that recordings carry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration file or override is invalid (unknown key, wrong type, out of range)."""
+
+
+def _f(default: float, lo: float | None = None, hi: float | None = None, doc: str = "") -> Any:
+    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
+
+
+@dataclass(frozen=True)
+class Road:
+    lane_center_y: float = _f(-1.75, -10, 10, "centre line of the AV lane [m]")
+    lane_width: float = _f(3.5, 2.0, 6.0, "width of one lane [m]")
+    n_lanes: int = _f(2, 1, 4, "lanes between the curbs; the AV lane is the first (lowest y) [-]")
+    sidewalk_y: float = _f(-4.0, -20, 0, "y of the path the pedestrian approaches on [m]")
+    far_sidewalk_y: float = _f(4.0, 0, 20, "y of the far sidewalk path the pedestrian walks away on [m]")
+    crosswalk_width: float = _f(3.0, 1.0, 10.0, "width of the crosswalk along x [m]")
+    decision_zone_start: float = _f(-3.0, -20, 0, "Table II d_y: start of the decision zone, along x [m]")
+    decision_zone_end: float = _f(1.0, 0, 20, "Table II d_y: end of the decision zone, along x [m]")
+    destination_x: float = _f(-120.0, -1000, 0, "Table II P_ref x: AVs leave here [m]")
+
+    @property
+    def near_curb_y(self) -> float:
+        """y of the road edge on the pedestrian's side (the AV lane's outer edge) [m]."""
+        return self.lane_center_y - self.lane_width / 2
+
+    @property
+    def far_curb_y(self) -> float:
+        return self.near_curb_y + self.n_lanes * self.lane_width
+
+    @property
+    def lane_y(self) -> tuple[float, float]:
+        """(y_min, y_max) of the AV lane [m]."""
+        return (self.lane_center_y - self.lane_width / 2, self.lane_center_y + self.lane_width / 2)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    length: float = _f(4.5, 1.0, 20.0, "footprint length L [m]")
+    width: float = _f(1.8, 0.5, 4.0, "footprint width W [m]")
+    dx_uncertainty: float = _f(0.2, 0.1, 5.0, "delta x_v: AV position uncertainty along x, Fig. 4 [m]")
+    dy_uncertainty: float = _f(0.1, 0.1, 5.0, "delta y_v: AV position uncertainty along y, Fig. 4 [m]")
+    v_ref: float = _f(16.0, 1.0, 50.0, "speed limit v_ref [m/s]")
+    v_min: float = _f(0.0, 0.0, 0.0, "hard speed bound, lower [m/s]")
+    v_max: float = _f(50.0, 1.0, 100.0, "hard speed bound, upper [m/s]")
+    a_min_comf: float = _f(-5.0, -20, 0, "comfortable deceleration limit d_comf [m/s^2]")
+    a_max_comf: float = _f(2.0, 0, 20, "comfortable acceleration limit a_comf [m/s^2]")
+    a_min_hard: float = _f(-10.0, -30, 0, "hard acceleration bound, lower [m/s^2]")
+    a_max_hard: float = _f(10.0, 0, 30, "hard acceleration bound, upper [m/s^2]")
+    j_min_comf: float = _f(-5.0, -50, 0, "comfortable jerk limit, lower [m/s^3]")
+    j_max_comf: float = _f(2.0, 0, 50, "comfortable jerk limit, upper [m/s^3]")
+    j_min_hard: float = _f(-10.0, -100, 0, "hard jerk bound, lower [m/s^3]")
+    j_max_hard: float = _f(10.0, 0, 100, "hard jerk bound, upper [m/s^3]")
+    standstill_gap: float = _f(2.0, 0.0, 50.0, "bumper-to-bumper gap kept to the AV ahead at standstill [m]")
+    headway_s: float = _f(1.0, 0.0, 5.0, "time headway kept to the AV ahead (planned speed times this) [s]")
+
+
+@dataclass(frozen=True)
+class MPC:
+    """Cost of eq. (3). Each term is a sum over the horizon of a squared, scaled quantity.
+
+    J = w_target ((x_N - r_N)/s_x)^2 + w_jerk sum((a_k - a_{k-1})/s_du)^2 + w_acc sum(a_k/s_a)^2
+        + w_speed sum((v_k - v_ref)/s_v)^2,
+    where r_N, the reference R of Z, is the point reached at v_ref over the horizon, clipped at the
+    destination: r_N = max(P_ref_x, x_0 - v_ref N dt). The scales make every term dimensionless.
+    """
+
+    w_target: float = _f(0.004, 0, 1e6, "Table II w_target [-]")
+    w_jerk: float = _f(8.0, 0, 1e6, "Table II w_jerk [-]")
+    w_acc: float = _f(0.02, 0, 1e6, "Table II w_acceleration [-]")
+    w_speed: float = _f(0.01, 0, 1e6, "Table II w_speed [-]")
+    scale_x: float = _f(1.0, 1e-3, 1e3, "s_x: position scale of the target term [m]")
+    scale_du: float = _f(1.0, 1e-3, 1e3, "s_du: scale of the per-step change of acceleration [m/s^2]")
+    scale_a: float = _f(1.0, 1e-3, 1e3, "s_a: acceleration scale [m/s^2]")
+    scale_v: float = _f(1.0, 1e-3, 1e3, "s_v: speed scale [m/s]")
+    max_side_combinations: int = _f(16, 1, 1024, "side-fixed mode refuses more combinations [-]")
+    mi_gap: float = _f(1e-4, 0, 1, "mixed-integer: SCIP limits/gap [-]")
+    mi_node_limit: int = _f(200000, 1, 10**9, "mixed-integer: SCIP limits/nodes [-]")
+    inactive_bound: float = _f(1e4, 1e3, 1e7, "stand-in for an absent position bound in the QP [m]")
+
+
+@dataclass(frozen=True)
+class Pedestrian:
+    """Ground-truth behaviour (see bmpc.pedestrian.behaviour) and body."""
+
+    speed_min: float = _f(1.0, 0.1, 3.0, "Table II pedestrian speed, lower [m/s]")
+    speed_max: float = _f(1.5, 0.1, 3.0, "Table II pedestrian speed, upper [m/s]")
+    body_size: float = _f(0.5, 0.1, 2.0, "side of the pedestrian's square footprint [m]")
+    intent_fraction: float = _f(0.8, 0, 1, "share of pedestrians who intend to cross [-]")
+    wait_x_min: float = _f(-0.75, -10, 10, "where an undecided pedestrian stops to wait, lower x [m]")
+    wait_x_max: float = _f(0.25, -10, 10, "where an undecided pedestrian stops to wait, upper x [m]")
+    motion_noise: float = _f(0.03, 0, 1, "std of the white velocity noise added each step [m/s]")
+    start_distance: float = _f(6.0, 0, 100, "the pedestrian appears this far before the decision zone [m]")
+    walk_away_distance: float = _f(3.0, 0, 100, "after leaving the zone/crossing, done after this much walking [m]")
+    # Critical gap (random utility): t_c ~ Normal(mu(features), sigma) drawn at each decision.
+    walk_speed_nominal: float = _f(1.25, 0.1, 3, "S_p in HCM t_c = L/S_p + t_s [m/s]")
+    startup_time: float = _f(1.025, 0, 10, "t_s, HCM start-up time [s]")
+    clear_margin: float = _f(0.5, 0, 5, "added to curb distance + lane width to give L [m]")
+    rolling_gain: float = _f(0.5, 0, 5, "critical gap shortening per m/s of current speed [s/(m/s)]")
+    impatience: float = _f(1.2, 0, 10, "critical gap shortening after a long wait [s]")
+    impatience_tau: float = _f(8.0, 0.1, 100, "time scale of impatience [s]")
+    crosswalk_penalty: float = _f(0.25, 0, 5, "critical gap added per m from the crosswalk centre [s/m]")
+    critical_gap_sd: float = _f(1.58, 0.01, 10, "sigma of t_c (variance 2.5 s^2, Feliciani 2017) [s]")
+    max_gap: float = _f(20.0, 1, 1000, "gaps are capped here (no AV or a stopped AV) [s]")
+
+
+@dataclass(frozen=True)
+class Predictor:
+    measurement_sd: float = _f(0.05, 0.001, 5, "std of the position measurement [m]")
+    process_accel_sd: float = _f(0.5, 0.001, 10, "Kalman filter white-acceleration std [m/s^2]")
+    k_sigma: float = _f(3.0, 0.5, 10, "rectangle = mean +- k sigma + half the body size [-]")
+    wait_speed: float = _f(0.15, 0.01, 1, "below this estimated speed the pedestrian waits [m/s]")
+    cross_vy: float = _f(0.3, 0.05, 2, "lateral speed above which a pedestrian off their path crosses [m/s]")
+    cross_offset: float = _f(0.15, 0.01, 2, "lateral offset from the sidewalk path that starts a crossing [m]")
+    commit_time: float = _f(0.6, 0.1, 10, "a still pedestrian this long into a gap has rejected it [s]")
+    mode_threshold: float = _f(0.5, 0, 1, "tau (p_thres): modes at least this probable are obstacles [-]")
+    default_speed: float = _f(1.25, 0.1, 3, "walking speed assumed before any is observed [m/s]")
+
+
+@dataclass(frozen=True)
+class Traffic:
+    spawn_speed_min: float = _f(14.0, 0, 50, "Table II spawn speed, lower [m/s]")
+    spawn_speed_max: float = _f(16.0, 0, 50, "Table II spawn speed, upper [m/s]")
+    spawn_gap_min: float = _f(1.0, 0, 100, "Table II t_spawn, lower [s]")
+    spawn_gap_max: float = _f(8.0, 0, 100, "Table II t_spawn, upper [s]")
+    min_time_gap: float = _f(2.0, 0, 100, "Table II t_min: spawn held until this long after the last [s]")
+    x_spawn: float = _f(100.0, 10, 1000, "AVs appear here (16 m/s x 5 s horizon + 20 m before the zone) [m]")
+
+
+@dataclass(frozen=True)
+class Sim:
+    time_cap: float = _f(120.0, 10, 10000, "an episode ends here at the latest [s]")
+    synth_sessions: int = _f(2000, 1, 10**7, "default number of synthesized training sessions [-]")
+
+
+@dataclass(frozen=True)
+class Config:
+    dt: float = _f(0.1, 0.01, 1.0, "control and simulation step [s]")
+    horizon_steps: int = _f(50, 5, 200, "N, steps of the prediction and planning horizon [-]")
+    road: Road = field(default_factory=Road)
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    mpc: MPC = field(default_factory=MPC)
+    pedestrian: Pedestrian = field(default_factory=Pedestrian)
+    predictor: Predictor = field(default_factory=Predictor)
+    traffic: Traffic = field(default_factory=Traffic)
+    sim: Sim = field(default_factory=Sim)
+
+    @property
+    def horizon_s(self) -> float:
+        return self.dt * self.horizon_steps
+
+
+def to_dict(cfg: Config) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)
+
+
+def config_hash(cfg: Config) -> str:
+    """A stable 16-hex-digit digest of the effective configuration."""
+    text = json.dumps(to_dict(cfg), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _coerce(path: str, f: dataclasses.Field, value: Any) -> Any:
+    kind = f.type if isinstance(f.type, type) else {"float": float, "int": int}.get(str(f.type))
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"config key '{path}': expected a number, got {value!r}")
+    if kind is int:
+        if float(value) != int(value):
+            raise ConfigError(f"config key '{path}': expected a whole number, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"config key '{path}': must be finite, got {value!r}")
+    lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"config key '{path}': {value} is out of range [{lo}, {hi}]")
+    return value
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        path = f"{prefix}{key}"
+        if key not in fields:
+            raise ConfigError(f"unknown config key '{path}'")
+        f = fields[key]
+        section = f.default_factory
+        if section is not dataclasses.MISSING and dataclasses.is_dataclass(section):
+            if not isinstance(value, dict):
+                raise ConfigError(f"config key '{path}': expected a table")
+            kwargs[key] = _build(section, value, f"{path}.")
+        else:
+            kwargs[key] = _coerce(path, f, value)
+    return cls(**kwargs)
+
+
+def _validate(cfg: Config) -> Config:
+    pairs = [
+        ("vehicle.a_min_hard <= vehicle.a_min_comf", cfg.vehicle.a_min_hard <= cfg.vehicle.a_min_comf),
+        ("vehicle.a_max_comf <= vehicle.a_max_hard", cfg.vehicle.a_max_comf <= cfg.vehicle.a_max_hard),
+        ("vehicle.j_min_hard <= vehicle.j_min_comf", cfg.vehicle.j_min_hard <= cfg.vehicle.j_min_comf),
+        ("vehicle.j_max_comf <= vehicle.j_max_hard", cfg.vehicle.j_max_comf <= cfg.vehicle.j_max_hard),
+        ("pedestrian.speed_min <= pedestrian.speed_max", cfg.pedestrian.speed_min <= cfg.pedestrian.speed_max),
+        ("pedestrian.wait_x_min <= pedestrian.wait_x_max", cfg.pedestrian.wait_x_min <= cfg.pedestrian.wait_x_max),
+        ("traffic.spawn_speed_min <= traffic.spawn_speed_max", cfg.traffic.spawn_speed_min <= cfg.traffic.spawn_speed_max),
+        ("traffic.spawn_gap_min <= traffic.spawn_gap_max", cfg.traffic.spawn_gap_min <= cfg.traffic.spawn_gap_max),
+        ("road.decision_zone_start < road.decision_zone_end", cfg.road.decision_zone_start < cfg.road.decision_zone_end),
+        ("road.sidewalk_y < road.near_curb_y", cfg.road.sidewalk_y < cfg.road.near_curb_y),
+        ("road.far_curb_y < road.far_sidewalk_y", cfg.road.far_curb_y < cfg.road.far_sidewalk_y),
+    ]
+    for text, ok in pairs:
+        if not ok:
+            raise ConfigError(f"config must satisfy {text}")
+    return cfg
+
+
+def _nest(dotted: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in dotted.items():
+        node = out
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"config key '{key}': '{p}' is not a table")
+        node[leaf] = value
+    return out
+
+
+def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse one ``key=value`` override; the value is read as TOML (numbers, booleans, strings)."""
+    if "=" not in text:
+        raise ConfigError(f"override '{text}' is not of the form key=value")
+    key, raw = text.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise ConfigError(f"override '{text}': '{raw}' is not a number") from None
+    return key.strip(), value
+
+
+def load_config(path: Path | str | None = None, overrides: dict[str, Any] | None = None) -> Config:
+    """Defaults, then the TOML file at ``path`` (if given), then dotted ``overrides``."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file '{path}' does not exist") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"config file '{path}' is not valid TOML: {exc}") from None
+    if overrides:
+        data = _merge(data, _nest(overrides))
+    return _validate(_build(Config, data, ""))
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Rebuild a configuration from ``to_dict`` output (e.g. a run manifest)."""
+    return _validate(_build(Config, data, ""))

@@ -1,0 +1,184 @@
+"""The gap-acceptance classifier: an SVM with Platt-scaled probabilities on the Table I features.
+
+Model: ``CalibratedClassifierCV(Pipeline(StandardScaler, SVC), method="sigmoid", ensemble=False)``
+(Platt scaling of one SVC fitted on all training data). The kernel, C and gamma are chosen by
+cross-validation grouped by session (``GroupKFold``), scored by the Brier score of the calibrated
+probabilities; a held-out 20 % of the sessions is never seen in training and gives ``metrics.json``.
+
+Saved with skops; loading trusts only the fixed type list ``TRUSTED_TYPES`` below and checks the
+loaded object's type, so a tampered or foreign file is refused.
+
+``GapModel.p_accept`` evaluates the fitted SVC and sigmoid in vectorized NumPy (a test checks it
+against ``predict_proba``): a single call costs microseconds instead of ~0.7 ms, which is what lets
+the predictor look at every gap that may start within its 5 s horizon at every step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import skops.io as sio
+from sklearn.calibration import CalibratedClassifierCV
+from sklearn.metrics import accuracy_score, brier_score_loss, log_loss, roc_auc_score
+from sklearn.model_selection import GridSearchCV, GroupKFold, GroupShuffleSplit
+from sklearn.pipeline import Pipeline
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import SVC
+
+from bmpc.errors import InputError
+from bmpc.io import atomic_path
+from bmpc.pedestrian.features import FEATURES
+
+MODEL_FILE = "gap_acceptance.skops"
+METRICS_FILE = "metrics.json"
+
+TRUSTED_TYPES: list[str] = [
+    "sklearn.calibration.CalibratedClassifierCV",
+    "sklearn.calibration._CalibratedClassifier",
+    "sklearn.calibration._SigmoidCalibration",
+    "sklearn.pipeline.Pipeline",
+    "sklearn.preprocessing._data.StandardScaler",
+    "sklearn.svm._classes.SVC",
+    "sklearn.model_selection._split.StratifiedKFold",
+    "numpy.ndarray",
+    "numpy.dtype",
+    "builtins.slice",
+]
+
+PARAM_GRID: list[dict[str, list[Any]]] = [
+    {"estimator__svc__kernel": ["rbf"], "estimator__svc__C": [0.3, 1.0, 3.0], "estimator__svc__gamma": [0.05, 0.2, "scale"]},
+    {"estimator__svc__kernel": ["linear"], "estimator__svc__C": [1.0]},
+]
+
+
+def _make_estimator(seed: int) -> CalibratedClassifierCV:
+    pipe = Pipeline([("scale", StandardScaler()), ("svc", SVC(kernel="rbf", random_state=seed))])
+    return CalibratedClassifierCV(pipe, method="sigmoid", ensemble=False, cv=5)
+
+
+@dataclass
+class GapModel:
+    """A fitted gap-acceptance classifier with a fast, equivalent probability evaluator."""
+
+    estimator: CalibratedClassifierCV
+
+    def __post_init__(self) -> None:
+        cal = self.estimator.calibrated_classifiers_[0]
+        pipe: Pipeline = cal.estimator
+        scaler: StandardScaler = pipe.named_steps["scale"]
+        svc: SVC = pipe.named_steps["svc"]
+        self._mean = np.asarray(scaler.mean_, dtype=float)
+        self._scale = np.asarray(scaler.scale_, dtype=float)
+        self._kernel = svc.kernel
+        self._sv = np.asarray(svc.support_vectors_, dtype=float)
+        self._sv_sq = np.einsum("ij,ij->i", self._sv, self._sv)
+        self._dual = np.asarray(svc.dual_coef_, dtype=float).ravel()
+        self._b = float(svc.intercept_[0])
+        self._gamma = float(svc._gamma)
+        self._coef = np.asarray(svc.coef_, dtype=float).ravel() if svc.kernel == "linear" else None
+        calibrator = cal.calibrators[0]
+        self._a, self._c = float(calibrator.a_), float(calibrator.b_)
+        # SVC's positive class is classes_[1]; the decision function is positive for it.
+        if list(svc.classes_) != [False, True] and list(svc.classes_) != [0, 1]:
+            raise InputError("gap model: classes must be (rejected, accepted)")
+
+    def decision_function(self, features: np.ndarray) -> np.ndarray:
+        z = (np.atleast_2d(features) - self._mean) / self._scale
+        if self._coef is not None:
+            return z @ self._coef + self._b
+        d2 = self._sv_sq[None, :] - 2.0 * z @ self._sv.T + np.einsum("ij,ij->i", z, z)[:, None]
+        return np.exp(-self._gamma * np.maximum(d2, 0.0)) @ self._dual + self._b
+
+    def p_accept(self, features: np.ndarray) -> np.ndarray:
+        """P(gap accepted) for features of shape (n, 5) or (5,) in ``FEATURES`` order."""
+        return 1.0 / (1.0 + np.exp(self._a * self.decision_function(features) + self._c))
+
+
+def _reliability(y: np.ndarray, p: np.ndarray, bins: int = 10) -> list[dict[str, float]]:
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    idx = np.clip(np.digitize(p, edges[1:-1]), 0, bins - 1)
+    table = []
+    for b in range(bins):
+        m = idx == b
+        table.append(
+            {
+                "bin_lo": float(edges[b]),
+                "bin_hi": float(edges[b + 1]),
+                "count": int(m.sum()),
+                "mean_predicted": float(p[m].mean()) if m.any() else float("nan"),
+                "observed_rate": float(y[m].mean()) if m.any() else float("nan"),
+            }
+        )
+    return table
+
+
+def score(y: np.ndarray, p: np.ndarray) -> dict[str, Any]:
+    """Held-out accuracy, ROC AUC, Brier score, log loss and a 10-bin reliability table."""
+    p = np.clip(p, 1e-12, 1 - 1e-12)
+    return {
+        "accuracy": float(accuracy_score(y, p >= 0.5)),
+        "roc_auc": float(roc_auc_score(y, p)),
+        "brier": float(brier_score_loss(y, p)),
+        "log_loss": float(log_loss(y, p, labels=[False, True])),
+        "reliability": _reliability(y.astype(float), p),
+    }
+
+
+def train(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tuple[GapModel, dict[str, Any]]:
+    """Fit on all but a held-out share of sessions; return the model and the metrics dict."""
+    X = decisions[list(FEATURES)].to_numpy(dtype=float)
+    y = decisions["accepted"].to_numpy(dtype=bool)
+    groups = decisions["session"].to_numpy()
+    if len(np.unique(y)) < 2:
+        raise InputError("gap_decisions: 'accepted' must contain both accepted and rejected gaps")
+    if len(np.unique(groups)) < 10:
+        raise InputError("gap_decisions: need decisions from at least 10 sessions")
+    train_idx, test_idx = next(GroupShuffleSplit(n_splits=1, test_size=test_size, random_state=seed).split(X, y, groups))
+    search = GridSearchCV(
+        _make_estimator(seed),
+        PARAM_GRID,
+        scoring="neg_brier_score",
+        cv=GroupKFold(n_splits=5),
+        n_jobs=1,
+    )
+    search.fit(X[train_idx], y[train_idx], groups=groups[train_idx])
+    model = GapModel(search.best_estimator_)
+    p_model = model.p_accept(X[test_idx])
+    p_true = decisions["p_true"].to_numpy(dtype=float)[test_idx]
+    best = {k.replace("estimator__svc__", ""): v for k, v in search.best_params_.items()}
+    metrics = {
+        "model": score(y[test_idx], p_model),
+        "ground_truth": score(y[test_idx], p_true),
+        "selected": {"kernel": best.get("kernel"), "C": best.get("C"), "gamma": best.get("gamma")},
+        "n_train": len(train_idx),
+        "n_test": len(test_idx),
+        "n_test_sessions": len(np.unique(groups[test_idx])),
+        "features": list(FEATURES),
+    }
+    return model, metrics
+
+
+def save_model(model: GapModel, path: Path) -> None:
+    with atomic_path(Path(path)) as tmp:
+        sio.dump(model.estimator, tmp)
+
+
+def load_model(path: Path) -> GapModel:
+    """Load a model saved by ``save_model``; anything else is an InputError naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: model not found; run `bmpc train-ped` first")
+    try:
+        obj = sio.load(path, trusted=TRUSTED_TYPES)
+    except Exception as exc:  # skops raises many types for foreign or tampered files
+        raise InputError(f"{path}: not a bmpc gap-acceptance model ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+    if not isinstance(obj, CalibratedClassifierCV) or not hasattr(obj, "calibrated_classifiers_"):
+        raise InputError(f"{path}: not a fitted CalibratedClassifierCV")
+    try:
+        return GapModel(obj)
+    except (AttributeError, KeyError, IndexError) as exc:
+        raise InputError(f"{path}: not a bmpc gap-acceptance model ({exc})") from None

@@ -1,0 +1,295 @@
+"""The hybrid-automaton pedestrian predictor with a Kalman filter (Section III-B, Fig. 2).
+
+Input each step: the observed pedestrian position (position only: the paper's minimal information)
+and the AVs (id, centre x, speed). The predictor
+
+1. tracks position and velocity with a constant-velocity filterpy ``KalmanFilter``;
+2. estimates the discrete state with guards: on the road or moving laterally faster than
+   ``cross_vy`` -> Cross; beyond the far curb, or past the decision zone on the near sidewalk ->
+   Walk away; slower than ``wait_speed`` -> Wait; otherwise Approach. Cross and Walk away are
+   absorbing (the AVs assume intent until the pedestrian has walked out of the decision zone);
+3. at the start of a gap (an AV passes the pedestrian) inside the decision zone, evaluates the
+   learned gap-acceptance model once and holds that probability for the gap (Assumption 3). A
+   pedestrian who accepted starts walking at once, so one still standing ``commit_time`` into the
+   gap has rejected it: the "cross now" branch is then dropped for the rest of the gap;
+4. propagates the automaton over the horizon (row k is time t + (k+1) dt): a *keep* mode (keeps
+   approaching to the waiting spot ``wait_x`` and waits, or keeps waiting/crossing/walking), and
+   one *cross* mode per gap that starts within the horizon while the pedestrian would still be
+   deciding in the zone (the predicted AVs, at constant speed, pass the keep-mode position), plus
+   "cross now" while the current gap is open. A cross mode at gap i has probability
+   prod_{j<i}(1 - p_j) p_i, where p_j comes from the gap model on the predicted features;
+5. attaches to every step the Kalman filter's propagated position covariance and the
+   over-approximated rectangle mean +- k sigma + half the body size (k = ``predictor.k_sigma``).
+
+Consumers keep the modes whose probability is at least tau (``mode_threshold``); when none reaches
+tau, the most probable mode is kept, so there is always at least one obstacle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from bmpc.config import Config
+from bmpc.pedestrian.features import SpeedWindow, feature_vector
+from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.gaps import GapTracker, gap_duration
+from bmpc.pedestrian.states import State
+
+WAIT_X_PREDICTED = -0.25  # [m] where the automaton expects an undecided pedestrian to stop
+
+
+class Tracker:
+    """Constant-velocity Kalman filter on positions, with its covariance over the horizon."""
+
+    def __init__(self, cfg: Config) -> None:
+        p, n, dt = cfg.predictor, cfg.horizon_steps, cfg.dt
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+        kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
+        kf.R = np.eye(2) * p.measurement_sd**2
+        g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
+        kf.Q = g @ g.T * p.process_accel_sd**2
+        kf.P = np.diag([p.measurement_sd**2, p.measurement_sd**2, 1.0, 1.0])
+        self.kf = kf
+        self.steps = np.arange(1, n + 1) * dt  # time of row k: t + (k+1) dt
+        # F^(k+1) and the accumulated process noise, for the covariance at row k.
+        self._Fk = np.stack([np.linalg.matrix_power(kf.F, k + 1) for k in range(n)])
+        q_acc, qs = np.zeros((4, 4)), []
+        for _ in range(n):
+            q_acc = kf.F @ q_acc @ kf.F.T + kf.Q
+            qs.append(q_acc.copy())
+        self._Qk = np.stack(qs)
+        self._started = False
+
+    def update(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Filter one position; returns the estimated position and velocity."""
+        kf = self.kf
+        if not self._started:
+            kf.x = np.array([z[0], z[1], 0.0, 0.0])
+            self._started = True
+        else:
+            kf.predict()
+            kf.update(z)
+        return kf.x[:2].copy(), kf.x[2:].copy()
+
+    def horizon_cov(self) -> np.ndarray:
+        """(N, 2, 2) position covariance at each row of the horizon."""
+        return (self._Fk @ self.kf.P @ self._Fk.transpose(0, 2, 1) + self._Qk)[:, :2, :2]
+
+
+def rectangles(cfg: Config, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Over-approximated rectangles (N, 4): mean +- k sigma + half the body size, per axis."""
+    sd = np.sqrt(np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1))
+    pad = cfg.predictor.k_sigma * sd + cfg.pedestrian.body_size / 2
+    return np.stack([mean[:, 0] - pad[:, 0], mean[:, 0] + pad[:, 0], mean[:, 1] - pad[:, 1], mean[:, 1] + pad[:, 1]], axis=1)
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One branch of the automaton over the horizon; arrays have one row per step k = 0..N-1."""
+
+    name: str  # "keep", "cross-now" or "cross-gap-<i>"
+    probability: float
+    states: np.ndarray  # (N,) int, State values
+    mean: np.ndarray  # (N, 2) [m]
+    cov: np.ndarray  # (N, 2, 2) [m^2]
+    rects: np.ndarray  # (N, 4) x_min, x_max, y_min, y_max [m]
+
+
+@dataclass(frozen=True)
+class Prediction:
+    t: float
+    state: State
+    position: np.ndarray  # (2,) filtered [m]
+    velocity: np.ndarray  # (2,) filtered [m/s]
+    p_cross: float  # probability of starting to cross within the horizon
+    gap_p: float  # probability evaluated at the start of the current gap (nan if none)
+    gap_started: bool  # a gap started in the decision zone at this step
+    modes: tuple[Mode, ...]
+
+    def retained(self, tau: float) -> tuple[Mode, ...]:
+        kept = tuple(m for m in self.modes if m.probability >= tau)
+        return kept or (max(self.modes, key=lambda m: m.probability),)
+
+    def most_probable(self, tau: float) -> Mode:
+        return max(self.retained(tau), key=lambda m: m.probability)
+
+
+class Predictor:
+    """One pedestrian's predictor. ``update`` once per step with the new observation."""
+
+    def __init__(self, cfg: Config, model: GapModel | None) -> None:
+        self.cfg = cfg
+        self.model = model
+        self._tracker = Tracker(cfg)
+        self._steps = self._tracker.steps
+        self.state = State.APPROACH
+        self._wait_start: float | None = None
+        self._walk_speed = cfg.predictor.default_speed
+        self._path_y = cfg.road.sidewalk_y  # running estimate of the sidewalk path's y
+        self._gaps = GapTracker(cfg)
+        self._speed = SpeedWindow(cfg)
+        self._gap_p = float("nan")
+        self._gap_t: float | None = None
+
+    # -- estimation ---------------------------------------------------------------------------
+    def _estimate_state(self, pos: np.ndarray, vel: np.ndarray) -> State:
+        cfg, p = self.cfg, self.cfg.predictor
+        road = cfg.road
+        if self.state == State.WALK_AWAY:
+            return State.WALK_AWAY
+        if pos[1] > road.far_curb_y or (self.state != State.CROSS and pos[0] > road.decision_zone_end):
+            return State.WALK_AWAY
+        stepped_out = pos[1] - self._path_y > p.cross_offset and vel[1] > p.cross_vy
+        if self.state == State.CROSS or pos[1] > road.near_curb_y or stepped_out:
+            return State.CROSS
+        if np.hypot(*vel) < p.wait_speed:
+            return State.WAIT
+        return State.APPROACH
+
+    def update(self, t: float, z: np.ndarray, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> Prediction:
+        cfg = self.cfg
+        z = np.asarray(z, dtype=float)
+        pos, vel = self._tracker.update(z)
+        self._speed.push(z[0], z[1])
+        prev = self.state
+        self.state = self._estimate_state(pos, vel)
+        if self.state == State.WAIT and prev != State.WAIT:
+            self._wait_start = t
+        elif self.state != State.WAIT:
+            self._wait_start = None
+        if self.state in (State.APPROACH, State.WAIT):
+            self._path_y += 0.1 * (pos[1] - self._path_y)
+        speed = self._speed.speed()
+        ped = cfg.pedestrian
+        if self.state == State.APPROACH and speed >= 0.8 * ped.speed_min:
+            self._walk_speed = float(np.clip(speed, ped.speed_min, ped.speed_max))
+        wait = 0.0 if self._wait_start is None else t - self._wait_start
+
+        gap_started = self._gaps.update(av_ids, av_x, pos[0]) and self._deciding(self.state, pos[0])
+        if gap_started:
+            gap = gap_duration(cfg, av_x, av_v, pos[0])
+            f = feature_vector(cfg, gap, wait, pos[0], pos[1], self._speed.speed())
+            self._gap_p = float(self._p_accept(f[None, :])[0])
+            self._gap_t = t
+        if self.state not in (State.APPROACH, State.WAIT):
+            self._gap_t = None
+        p_now = 0.0
+        if self._gap_t is not None and t - self._gap_t <= cfg.predictor.commit_time:
+            p_now = self._gap_p
+        modes = self._propagate(pos, vel, wait, p_now, av_x, av_v)
+        p_cross = float(sum(m.probability for m in modes if m.name != "keep"))
+        return Prediction(t, self.state, pos, vel, p_cross, self._gap_p if self._gap_t is not None else float("nan"), gap_started, modes)
+
+    def _deciding(self, state: State, x: float) -> bool:
+        road = self.cfg.road
+        return state in (State.APPROACH, State.WAIT) and road.decision_zone_start <= x <= road.decision_zone_end
+
+    def _p_accept(self, features: np.ndarray) -> np.ndarray:
+        if self.model is None:
+            return np.full(len(features), 0.5)
+        return self.model.p_accept(features)
+
+    # -- propagation --------------------------------------------------------------------------
+    def _keep(self, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean positions (N, 2) and states (N,) if no gap is accepted within the horizon."""
+        s, ts = self._walk_speed, self._steps
+        n = len(ts)
+        mean = np.empty((n, 2))
+        states = np.full(n, int(self.state))
+        if self.state == State.APPROACH:
+            x = pos[0] + s * ts
+            if pos[0] < WAIT_X_PREDICTED:
+                stop = x >= WAIT_X_PREDICTED
+                x = np.minimum(x, WAIT_X_PREDICTED)
+                states[stop] = int(State.WAIT)
+            mean[:, 0], mean[:, 1] = x, pos[1]
+        elif self.state == State.WAIT:
+            mean[:] = pos
+        elif self.state == State.CROSS or self.cfg.road.far_curb_y < pos[1] < self.cfg.road.far_sidewalk_y:
+            mean[:] = self._cross_path(pos, ts, states)
+        else:
+            mean[:, 0], mean[:, 1] = pos[0] + s * ts, pos[1]
+        return mean, states
+
+    def _cross_path(self, start: np.ndarray, ts: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Walk +y at the walking speed to the far sidewalk, then +x; fills ``states``."""
+        s, far = self._walk_speed, self.cfg.road.far_sidewalk_y
+        out = np.empty((len(ts), 2))
+        t_turn = max(far - start[1], 0.0) / s
+        crossing = ts <= t_turn
+        out[:, 0] = start[0] + np.where(crossing, 0.0, s * (ts - t_turn))
+        out[:, 1] = np.where(crossing, start[1] + s * ts, max(far, start[1]))
+        states[:] = np.where(crossing, int(State.CROSS), int(State.WALK_AWAY))
+        return out
+
+    def _propagate(self, pos, vel, wait: float, p_now: float, av_x, av_v) -> tuple[Mode, ...]:
+        cfg = self.cfg
+        n, dt, half_l = cfg.horizon_steps, cfg.dt, cfg.vehicle.length / 2
+        cov = self._tracker.horizon_cov()
+        keep_mean, keep_states = self._keep(pos, vel)
+        branches: list[tuple[str, int, float]] = []  # (name, first step of crossing, p)
+        if p_now > 0.0:
+            branches.append(("cross-now", 0, p_now))
+        if self.state in (State.APPROACH, State.WAIT) and len(av_x):
+            order = np.argsort(av_x)
+            ax, av = np.asarray(av_x)[order], np.asarray(av_v)[order]
+            traj = ax[:, None] - av[:, None] * self._steps[None, :]  # (n_av, N) predicted centres
+            passed = traj + half_l < keep_mean[None, :, 0]
+            feats, starts = [], []
+            for j in range(len(ax)):
+                if ax[j] + half_l < pos[0] or not passed[j].any():
+                    continue
+                k = int(np.argmax(passed[j]))
+                xk = keep_mean[k]
+                if not self._deciding(State(keep_states[k]), xk[0]):
+                    continue
+                if j + 1 < len(ax) and av[j + 1] > 1e-3:
+                    gap = min(max(traj[j + 1, k] - half_l - xk[0], 0.0) / av[j + 1], cfg.pedestrian.max_gap)
+                else:
+                    gap = cfg.pedestrian.max_gap
+                waiting = keep_states[k] == int(State.WAIT)
+                if waiting:
+                    not_waiting = np.nonzero(keep_states[: k + 1] != int(State.WAIT))[0]
+                    waited = wait + (k + 1) * dt if len(not_waiting) == 0 else (k - not_waiting[-1]) * dt
+                else:
+                    waited = 0.0
+                speed = 0.0 if waiting else self._walk_speed
+                feats.append(feature_vector(cfg, gap, waited, xk[0], xk[1], speed))
+                starts.append(k)
+            if feats:
+                ps = self._p_accept(np.stack(feats))
+                branches += [(f"cross-gap-{i}", k + 1, float(p)) for i, (k, p) in enumerate(zip(starts, ps, strict=True))]
+        modes, remaining = [], 1.0
+
+        def mode(name: str, prob: float, mean: np.ndarray, states: np.ndarray) -> Mode:
+            return Mode(name, prob, states, mean, cov, rectangles(cfg, mean, cov))
+
+        for name, k0, p in branches:
+            prob = remaining * p
+            remaining *= 1.0 - p
+            mean, states = keep_mean.copy(), keep_states.copy()
+            start = pos if k0 == 0 else keep_mean[k0 - 1]
+            tail_states = states[k0:]
+            mean[k0:] = self._cross_path(start, self._steps[: n - k0], tail_states)
+            states[k0:] = tail_states
+            modes.append(mode(name, prob, mean, states))
+        modes.insert(0, mode("keep", remaining, keep_mean, keep_states))
+        return tuple(modes)
+
+
+class ConstantVelocityPredictor:
+    """The plain constant-velocity Kalman filter the hybrid predictor is compared against."""
+
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        self._tracker = Tracker(cfg)
+
+    def update(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean positions (N, 2) and rectangles (N, 4) over the horizon."""
+        pos, vel = self._tracker.update(np.asarray(z, dtype=float))
+        mean = pos[None, :] + vel[None, :] * self._tracker.steps[:, None]
+        return mean, rectangles(self.cfg, mean, self._tracker.horizon_cov())

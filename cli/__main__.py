@@ -1,0 +1,3 @@
+from bmpc.cli.main import main
+
+main()

@@ -1,0 +1,162 @@
+"""The ``bmpc`` command line: parse, validate, call the library, print. No logic of its own."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from bmpc.config import Config, ConfigError, load_config, parse_override
+from bmpc.errors import InputError
+
+app = typer.Typer(
+    help="Behaviour-aware MPC of automated vehicles at crosswalks: train the pedestrian model, simulate, report.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+out = Console()
+
+DEFAULT_DATA = Path("data/pedestrians")
+DEFAULT_MODELS = Path("data/models")
+
+ConfigOpt = Annotated[
+    Path | None, typer.Option("--config", help="TOML file with parameters that override the defaults (README: Configuration).")
+]
+SetOpt = Annotated[list[str] | None, typer.Option("--set", help="Override one parameter, e.g. --set mpc.w_speed=0.02 (repeatable).")]
+
+
+def _config(config: Path | None, sets: list[str] | None) -> Config:
+    return load_config(config, dict(parse_override(s) for s in sets or []))
+
+
+def print_table(title: str, columns: list[str], rows: list[list[object]]) -> None:
+    table = Table(title=title)
+    for c in columns:
+        table.add_column(c, justify="right" if c != columns[0] else "left")
+    for r in rows:
+        table.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in r])
+    out.print(table)
+
+
+@app.command("synth-ped")
+def synth_ped(
+    sessions: Annotated[int | None, typer.Option(min=1, help="Crossing sessions [default: config sim.synth_sessions, 2000].")] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Base seed; the same seed gives byte-identical files.")] = 7,
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for trajectories.parquet and gap_decisions.parquet.")] = DEFAULT_DATA,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Synthesize pedestrian crossing sessions (10 Hz) and their gap decisions as parquet."""
+    from bmpc.pedestrian.synth import write_dataset
+
+    cfg = _config(config, set_)
+    n = sessions if sessions is not None else cfg.sim.synth_sessions
+    rows, decisions = write_dataset(cfg, out_dir, n, seed, progress=True)
+    out.print(f"wrote {out_dir}: {n} sessions, {rows} trajectory rows, {decisions} gap decisions")
+
+
+def _metrics_table(metrics: dict) -> None:
+    keys = ["accuracy", "roc_auc", "brier", "log_loss"]
+    rows = [[name, *[metrics[name][k] for k in keys]] for name in ("model", "ground_truth")]
+    print_table(f"Gap acceptance, held-out ({metrics['n_test']} decisions, {metrics['n_test_sessions']} sessions)", ["", *keys], rows)
+    m, g = metrics["model"], metrics["ground_truth"]
+    out.print(
+        f"selected: {metrics['selected']}; Brier {100 * (m['brier'] / g['brier'] - 1):+.1f} % vs ground truth (target <= +10 %), "
+        f"ROC AUC {m['roc_auc'] - g['roc_auc']:+.4f} (target >= -0.03)"
+    )
+
+
+@app.command("train-ped")
+def train_ped(
+    data: Annotated[
+        Path | None, typer.Option(help="Folder with gap_decisions.parquet [default: data/pedestrians, made if missing].")
+    ] = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for gap_acceptance.skops and metrics.json.")] = DEFAULT_MODELS,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the held-out split and the SVC.")] = 0,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Train the gap-acceptance SVM with Platt scaling (grouped CV) and write the model and metrics."""
+    from bmpc.io import read_parquet, write_bytes_atomic
+    from bmpc.pedestrian.features import FEATURES
+    from bmpc.pedestrian.gap_model import METRICS_FILE, MODEL_FILE, save_model, train
+    from bmpc.pedestrian.synth import DECISION_FILE, write_dataset
+
+    cfg = _config(config, set_)
+    folder = data if data is not None else DEFAULT_DATA
+    if data is None and not (folder / DECISION_FILE).exists():
+        out.print(f"no dataset in {folder}; synthesizing the default one first")
+        write_dataset(cfg, folder, cfg.sim.synth_sessions, 7, progress=True)
+    columns = ["session", *FEATURES, "accepted", "p_true"]
+    df = read_parquet(folder / DECISION_FILE, columns, finite=[*FEATURES, "p_true"])
+    with out.status("training (grid search, grouped 5-fold CV)..."):
+        model, metrics = train(df, seed=seed)
+    save_model(model, out_dir / MODEL_FILE)
+    write_bytes_atomic(out_dir / METRICS_FILE, json.dumps(metrics, indent=2).encode())
+    _metrics_table(metrics)
+    out.print(f"wrote {out_dir / MODEL_FILE} and {out_dir / METRICS_FILE}")
+
+
+@app.command("eval-ped")
+def eval_ped(
+    model: Annotated[Path, typer.Option(help="Gap-acceptance model file.")] = DEFAULT_MODELS / "gap_acceptance.skops",
+    sessions: Annotated[int, typer.Option(min=1, help="Held-out sessions to synthesize and predict.")] = 200,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the held-out sessions (training uses 7).")] = 1007,
+    out_file: Annotated[Path, typer.Option("--out", help="JSON file for the table.")] = DEFAULT_MODELS / "predictor_eval.json",
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Check the hybrid predictor against the ground truth, beside a constant-velocity Kalman filter."""
+    import numpy as np
+
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.evaluate import evaluate_sessions, summarize
+    from bmpc.pedestrian.gap_model import load_model
+    from bmpc.pedestrian.synth import synthesize
+
+    cfg = _config(config, set_)
+    gap_model = load_model(model)
+    traj, _ = synthesize(cfg, sessions, seed)
+    with out.status(f"predicting {sessions} held-out sessions..."):
+        per, times = evaluate_sessions(cfg, gap_model, traj.to_pandas(), np.random.default_rng(seed))
+    table = summarize(per)
+    cols = [c for c in table.columns if c != "horizon_s"]
+    print_table(
+        f"Predictor vs constant velocity, {sessions} held-out sessions (k = {cfg.predictor.k_sigma})",
+        ["quantity", *[f"{h:g} s" for h in table["horizon_s"]]],
+        [[c, *table[c].tolist()] for c in cols],
+    )
+    ms = np.asarray(times) * 1e3
+    out.print(f"predict call: median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms over {len(ms)} calls")
+    write_bytes_atomic(out_file, json.dumps({"horizons": table.to_dict(orient="records")}, indent=2).encode())
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
+    command = typer.main.get_command(app)
+    try:
+        code = command.main(args=argv, prog_name="bmpc", standalone_mode=False)
+    except typer.Exit as exc:
+        code = exc.exit_code
+    except typer.TyperException as exc:  # click's usage errors, vendored by typer
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            print(ctx.get_help())
+            sys.exit(0)
+        hint = f" (see bmpc {ctx.info_name} --help)" if ctx is not None and ctx.parent is not None else ""
+        print(f"error: {exc.format_message()}{hint}", file=sys.stderr)
+        code = getattr(exc, "exit_code", 2)
+    except (InputError, ConfigError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = 2
+    except (typer.Abort, KeyboardInterrupt):
+        print("interrupted", file=sys.stderr)
+        code = 130
+    sys.exit(code if isinstance(code, int) else 0)

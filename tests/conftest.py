@@ -1,0 +1,48 @@
+"""Shared fixtures: one default dataset and one trained model for the whole session."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bmpc.config import Config
+from bmpc.pedestrian.gap_model import GapModel, train
+from bmpc.pedestrian.synth import synthesize
+
+
+@pytest.fixture(scope="session")
+def cfg() -> Config:
+    return Config()
+
+
+@pytest.fixture(scope="session")
+def dataset(cfg):
+    """The default training set (2000 sessions, seed 7) as pyarrow tables."""
+    return synthesize(cfg, cfg.sim.synth_sessions, 7)
+
+
+@pytest.fixture(scope="session")
+def trained(dataset) -> tuple[GapModel, dict]:
+    return train(dataset[1].to_pandas(), seed=0)
+
+
+@pytest.fixture(scope="session")
+def model(trained) -> GapModel:
+    return trained[0]
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "bmpc.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def assert_user_error(proc: subprocess.CompletedProcess, *words: str) -> None:
+    """Exit code 2, one line on stderr that names what is wrong, no traceback."""
+    assert proc.returncode == 2, proc.stderr + proc.stdout
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    for w in words:
+        assert w in lines[0], lines[0]

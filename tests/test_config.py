@@ -1,0 +1,49 @@
+import pytest
+
+from bmpc.config import Config, ConfigError, config_hash, from_dict, load_config, to_dict
+
+
+def test_defaults_are_table_ii(cfg):
+    assert cfg.dt == 0.1 and cfg.horizon_steps == 50
+    assert cfg.road.lane_center_y == -1.75 and cfg.road.destination_x == -120.0
+    assert (cfg.vehicle.a_min_comf, cfg.vehicle.a_max_comf) == (-5.0, 2.0)
+    assert (cfg.mpc.w_target, cfg.mpc.w_jerk, cfg.mpc.w_acc, cfg.mpc.w_speed) == (0.004, 8.0, 0.02, 0.01)
+    assert (cfg.road.decision_zone_start, cfg.road.decision_zone_end) == (-3.0, 1.0)
+
+
+def test_toml_and_overrides(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("horizon_steps = 40\n[mpc]\nw_speed = 0.5\n")
+    cfg = load_config(f, {"mpc.w_jerk": 2})
+    assert cfg.horizon_steps == 40 and cfg.mpc.w_speed == 0.5 and cfg.mpc.w_jerk == 2.0
+    assert from_dict(to_dict(cfg)) == cfg
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"mpc.nope": 1}, "unknown config key 'mpc.nope'"),
+        ({"dt": 0}, "'dt'"),
+        ({"horizon_steps": 2.5}, "whole number"),
+        ({"vehicle.a_min_comf": -20, "vehicle.a_min_hard": -10}, "a_min_hard <= vehicle.a_min_comf"),
+        ({"mpc": 3}, "expected a table"),
+    ],
+)
+def test_bad_config_is_a_clear_error(overrides, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_config(None, overrides)
+
+
+def test_missing_or_broken_file(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "none.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("x = = 1")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(bad)
+
+
+def test_hash_is_stable_and_sensitive():
+    assert config_hash(Config()) == config_hash(load_config())
+    assert config_hash(Config()) != config_hash(load_config(overrides={"mpc.w_speed": 0.02}))
+    assert len(config_hash(Config())) == 16

@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+
+from bmpc.pedestrian.evaluate import evaluate_sessions, summarize
+from bmpc.pedestrian.predictor import Predictor
+from bmpc.pedestrian.states import State
+from bmpc.pedestrian.synth import synthesize
+
+
+@pytest.fixture(scope="module")
+def summary(cfg, model):
+    traj, _ = synthesize(cfg, 200, 1007)  # held out: training uses seed 7
+    per, _ = evaluate_sessions(cfg, model, traj.to_pandas(), np.random.default_rng(1007))
+    return summarize(per).set_index("horizon_s")
+
+
+def test_coverage_at_one_second(summary):
+    assert summary.loc[1.0, "coverage_hybrid"] >= 0.95
+    assert summary.loc[1.0, "pedestrians"] == 200
+
+
+@pytest.mark.parametrize("h", [3.0, 5.0])
+def test_not_worse_than_constant_velocity(summary, h):
+    assert summary.loc[h, "diff_hi_m"] <= 0.1
+    # better on pedestrians who wait and then cross
+    assert summary.loc[h, "diff_wtc_hi_m"] < 0
+    assert summary.loc[h, "n_wait_then_cross"] >= 30
+
+
+def _waiting_predictor(cfg, model):
+    pred = Predictor(cfg, model)
+    z = np.array([0.0, cfg.road.sidewalk_y])
+    ids = np.array([0, 1])
+    out = None
+    for k in range(40):  # stands still at the crosswalk with two AVs approaching
+        t = k * cfg.dt
+        out = pred.update(t, z, ids, np.array([30.0, 80.0]) - 15.0 * t, np.array([15.0, 15.0]))
+    return pred, out
+
+
+def test_modes_shapes_and_probabilities(cfg, model):
+    _, p = _waiting_predictor(cfg, model)
+    assert p.state == State.WAIT
+    n = cfg.horizon_steps
+    assert abs(sum(m.probability for m in p.modes) - 1.0) < 1e-9
+    assert p.modes[0].name == "keep"
+    assert any(m.name.startswith("cross-gap") for m in p.modes)  # the first AV passes within 5 s
+    for m in p.modes:
+        assert m.rects.shape == (n, 4) and m.mean.shape == (n, 2) and m.cov.shape == (n, 2, 2)
+        assert (m.rects[:, 0] <= m.rects[:, 1]).all() and (m.rects[:, 2] <= m.rects[:, 3]).all()
+    assert 0.0 <= p.p_cross <= 1.0
+    assert abs(p.p_cross - (1 - p.modes[0].probability)) < 1e-9
+    assert len(p.retained(cfg.predictor.mode_threshold)) >= 1
+    # the keep mode stands still: row k is t + (k+1) dt, centred on the pedestrian
+    np.testing.assert_allclose(p.modes[0].mean[:, 0], 0.0, atol=0.05)
+
+
+def test_cross_branch_starts_when_the_av_passes(cfg, model):
+    _, p = _waiting_predictor(cfg, model)
+    cross = next(m for m in p.modes if m.name.startswith("cross-gap"))
+    first = int(np.argmax(cross.states == State.CROSS))
+    # AV 0 is at 30 - 15*3.9 = -28.5 m: it has passed. AV 1 at 21.5 m passes x = 0 when its rear
+    # (x + L/2) is below 0: after (21.5 + 2.25) / 15 = 1.58 s, at row 15 (t + 1.6 s). The gap starts
+    # there, and the first step of the crossing is the next row.
+    assert first == 16
+    assert cross.mean[first - 1, 1] == pytest.approx(cfg.road.sidewalk_y, abs=0.05)
+    assert cross.mean[first, 1] - cross.mean[first - 1, 1] == pytest.approx(0.1 * cfg.pedestrian.speed_min, rel=0.6)
+
+
+def test_gap_probability_is_held_then_dropped_after_commit_time(cfg, model):
+    pred = Predictor(cfg, model)
+    z = np.array([0.0, cfg.road.sidewalk_y])
+    ids = np.array([0, 1])
+    xs = np.array([10.0, 120.0])
+    probs = []
+    for k in range(40):
+        t = k * cfg.dt
+        p = pred.update(t, z, ids, xs - 15.0 * t, np.array([15.0, 15.0]))
+        probs.append((p.gap_started, p.gap_p, any(m.name == "cross-now" for m in p.modes)))
+    start = next(i for i, (s, _, _) in enumerate(probs) if s)
+    held = {round(gp, 12) for _, gp, _ in probs[start:]}
+    assert len(held) == 1  # evaluated once, kept for the gap
+    n_commit = round(cfg.predictor.commit_time / cfg.dt)
+    assert probs[start][2] and probs[start + n_commit][2]
+    assert not probs[start + n_commit + 1][2]
