@@ -84,8 +84,10 @@ class MPC:
 
     J = w_target ((x_N - r_N)/s_x)^2 + w_jerk sum((a_k - a_{k-1})/s_du)^2 + w_acc sum(a_k/s_a)^2
         + w_speed sum((v_k - v_ref)/s_v)^2,
-    where r_N, the reference R of Z, is the point reached at v_ref over the horizon, clipped at the
-    destination: r_N = max(P_ref_x, x_0 - v_ref N dt). The scales make every term dimensionless.
+    where r_N, the reference R of Z, is the point that driving at v_ref toward P_ref reaches by the
+    end of the horizon, r_N = x_0 - v_ref N dt (a fixed terminal point at P_ref would make the AV race
+    past the limit: the target term would swamp the speed term). The scales make every term
+    dimensionless; s_v = 0.5 m/s makes a 0.5 m/s deviation cost what 1 m/s^2 of acceleration does.
     """
 
     w_target: float = _f(0.004, 0, 1e6, "Table II w_target [-]")
@@ -95,11 +97,22 @@ class MPC:
     scale_x: float = _f(1.0, 1e-3, 1e3, "s_x: position scale of the target term [m]")
     scale_du: float = _f(1.0, 1e-3, 1e3, "s_du: scale of the per-step change of acceleration [m/s^2]")
     scale_a: float = _f(1.0, 1e-3, 1e3, "s_a: acceleration scale [m/s^2]")
-    scale_v: float = _f(1.0, 1e-3, 1e3, "s_v: speed scale [m/s]")
+    scale_v: float = _f(0.5, 1e-3, 1e3, "s_v: speed scale [m/s]")
     max_side_combinations: int = _f(16, 1, 1024, "side-fixed mode refuses more combinations [-]")
     mi_gap: float = _f(1e-4, 0, 1, "mixed-integer: SCIP limits/gap [-]")
     mi_node_limit: int = _f(200000, 1, 10**9, "mixed-integer: SCIP limits/nodes [-]")
     inactive_bound: float = _f(1e4, 1e3, 1e7, "stand-in for an absent position bound in the QP [m]")
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """The rule-based FSM of Fig. 6."""
+
+    stop_margin: float = _f(2.0, 0, 50, "the AV stops this far before the pedestrian's near edge [m]")
+    speed_gain: float = _f(1.0, 0.01, 10, "Accelerate/Maintain: target accel = gain (v_ref - v) [1/s]")
+    gap_gain: float = _f(0.3, 0, 10, "car following: accel per metre of spacing error [1/s^2]")
+    rel_speed_gain: float = _f(0.8, 0, 10, "car following: accel per m/s of closing speed [1/s]")
+    cross_vy: float = _f(0.3, 0.01, 5, "InCW: lateral speed of a pedestrian walking to cross [m/s]")
 
 
 @dataclass(frozen=True)
@@ -163,6 +176,7 @@ class Config:
     road: Road = field(default_factory=Road)
     vehicle: Vehicle = field(default_factory=Vehicle)
     mpc: MPC = field(default_factory=MPC)
+    baseline: Baseline = field(default_factory=Baseline)
     pedestrian: Pedestrian = field(default_factory=Pedestrian)
     predictor: Predictor = field(default_factory=Predictor)
     traffic: Traffic = field(default_factory=Traffic)

@@ -1,0 +1,76 @@
+"""The rule-based baseline of Section IV-B (Fig. 6): Maintain Speed, Accelerate, Yield, Hard Stop.
+
+InCW is 1 from when a pedestrian ahead starts walking laterally to cross (estimated lateral speed
+above ``baseline.cross_vy``, or already on the road) until they have completely crossed the AV lane.
+With InCW = 1 the AV stops ``stop_margin`` before the pedestrian's near edge with
+a = -v^2 / (2 dist_stop): in Yield when that is within the comfortable deceleration d_comf, with
+the comfortable jerk limits; otherwise in Hard Stop, with the hard bounds. With InCW = 0 it
+accelerates back to v_ref (Accelerate) or holds it (Maintain Speed). A car-following term keeps the
+spacing L + gap_0 + h v to the AV ahead. The baseline ignores the predicted rectangles: it reacts
+only to the pedestrians' current estimates. One instance per AV (it keeps its FSM state).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from bmpc.config import Config
+from bmpc.control.types import EgoState, Plan, rollout, validate
+
+STATES = ("maintain", "accelerate", "yield", "hard-stop")
+
+
+class BaselineFSM:
+    def __init__(self, config: Config | None = None) -> None:
+        self.config = config if config is not None else Config()
+        self.state = "maintain"
+
+    def in_crosswalk(self, ego: EgoState, ped: np.ndarray) -> bool:
+        """InCW for one pedestrian estimate (x, y, vx, vy)."""
+        cfg = self.config
+        road, half_body = cfg.road, cfg.pedestrian.body_size / 2
+        x, y, _, vy = ped
+        ahead = x + half_body < ego.x - cfg.vehicle.length / 2  # not yet reached by the AV's front
+        walking = vy > cfg.baseline.cross_vy or y > road.near_curb_y
+        cleared = y - half_body > road.lane_y[1]
+        return bool(ahead and walking and not cleared)
+
+    def plan(
+        self,
+        ego: EgoState,
+        obstacles: Sequence[np.ndarray] = (),
+        leader: np.ndarray | None = None,
+        pedestrians: Sequence[Sequence[float]] = (),
+    ) -> Plan:
+        t0 = time.perf_counter()
+        cfg = self.config
+        ego, obs, lead, peds = validate(cfg, ego, obstacles, leader, pedestrians)
+        veh, b, dt = cfg.vehicle, cfg.baseline, cfg.dt
+        crossing = [p for p in peds if self.in_crosswalk(ego, p)]
+        if crossing:
+            nearest = max(p[0] for p in crossing)  # the first one the AV would reach
+            dist = (ego.x - veh.length / 2 - veh.dx_uncertainty) - (nearest + cfg.pedestrian.body_size / 2 + b.stop_margin)
+            a_req = -(ego.v**2) / (2 * dist) if dist > 0.01 else veh.a_min_hard
+            if ego.v < 0.05 and dist > -0.5:
+                a_req = 0.0  # stopped: hold
+            self.state = "yield" if a_req >= veh.a_min_comf else "hard-stop"
+            target = max(a_req, veh.a_min_hard)
+        else:
+            self.state = "accelerate" if ego.v < veh.v_ref - 0.1 else "maintain"
+            target = min(veh.a_max_comf, b.speed_gain * (veh.v_ref - ego.v))
+        if lead is not None:
+            v_lead = max((lead[0] - lead[1]) / dt, 0.0)
+            spacing = (lead[0] + dt * v_lead) - ego.x
+            desired = veh.length + veh.standstill_gap + veh.headway_s * ego.v
+            target = min(target, b.gap_gain * (spacing - desired) + b.rel_speed_gain * (v_lead - ego.v))
+        if self.state == "hard-stop":
+            lo, hi = veh.j_min_hard, veh.j_max_hard
+        else:
+            lo, hi = veh.j_min_comf, veh.j_max_comf
+        target = min(max(target, veh.a_min_hard), veh.a_max_comf)
+        accel = float(np.clip(target, ego.a + lo * dt, ego.a + hi * dt))
+        x, v, a = rollout(cfg, ego, np.full(cfg.horizon_steps, accel))
+        return Plan(float(a[0]), x, v, a, float("nan"), ("none",) * len(obs), "rule", self.state, "", time.perf_counter() - t0, 0, 0)

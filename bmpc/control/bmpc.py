@@ -1,0 +1,156 @@
+"""The Behavior-aware MPC (Section III-C to III-E).
+
+``BMPC.plan`` solves eq. (2)-(3) over the 5 s horizon with the predicted pedestrian rectangles as
+collision constraints (eq. 4-5, ``collision``). The disjunction "yield or pass" is handled in one of
+two ways:
+
+- ``mode="side-fixed"`` (default): every window of active rows gets one side; each combination of
+  sides is a convex QP (Clarabel through ``FastQP``); the cheapest feasible one wins. Combinations
+  that provably cannot be feasible (a bound outside the set reachable within the acceleration and
+  speed limits, or crossing lower and upper bounds) are not solved.
+- ``mode="mixed-integer"``: one binary per obstacle and active row with big-M, solved by SCIP
+  through cvxpy (``mixed_integer``): the exact reference, for offline use.
+
+Escalation: the comfortable limits first (status "optimal"); if no combination is feasible, the
+hard bounds ("optimal-hard"); if that fails too, or the solver errs, the strongest braking the hard
+bounds allow, accel = max(a_min_hard, ego.a - j_max_hard dt, -v/dt) ("fallback", with the reason).
+The controller keeps no state between calls: one instance serves any number of AVs.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from bmpc.config import Config
+from bmpc.control.collision import Window, reachable, side_bounds, windows
+from bmpc.control.qp import FastQP, Model, QPInput, QPResult
+from bmpc.control.types import EgoState, Plan, no_reverse, rollout, validate
+
+MODES = ("side-fixed", "mixed-integer")
+
+
+class BMPC:
+    def __init__(self, config: Config | None = None, mode: str = "side-fixed") -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        self.config = config if config is not None else Config()
+        self.mode = mode
+        self.model = Model(self.config)
+        self._fast = FastQP(self.model)
+
+    # -- helpers --------------------------------------------------------------------------------
+    def target(self, x0: float) -> float:
+        """r_N: where driving at v_ref toward P_ref takes the AV by the end of the horizon.
+
+        Not clipped at P_ref: AVs leave the road there, they do not stop there."""
+        cfg = self.config
+        return x0 - cfg.vehicle.v_ref * cfg.horizon_s
+
+    def lead_bounds(self, leader: np.ndarray | None) -> np.ndarray:
+        cfg = self.config
+        if leader is None:
+            return np.full(cfg.horizon_steps, -cfg.mpc.inactive_bound)
+        return leader + cfg.vehicle.length + cfg.vehicle.standstill_gap
+
+    def qp_input(self, ego: EgoState, lo: np.ndarray, hi: np.ndarray, lead: np.ndarray, hard: bool) -> QPInput:
+        return QPInput(ego.x, ego.v, ego.a, self.target(ego.x), lo, hi, lead, hard)
+
+    def _fallback(self, ego: EgoState, n_obs: int, reason: str, t0: float, iterations: int, qps: int) -> Plan:
+        cfg = self.config
+        veh, dt = cfg.vehicle, cfg.dt
+        accels, a = np.empty(cfg.horizon_steps), ego.a
+        for k in range(cfg.horizon_steps):  # brake ever harder at the hard jerk bound
+            a = max(veh.a_min_hard, a - veh.j_max_hard * dt)
+            accels[k] = a
+        x, v, acc = rollout(cfg, ego, accels)  # clips a_0 at -v/dt
+        return Plan(
+            float(acc[0]),
+            x,
+            v,
+            acc,
+            float("inf"),
+            ("none",) * n_obs,
+            "fallback",
+            "fallback",
+            reason,
+            time.perf_counter() - t0,
+            iterations,
+            qps,
+        )
+
+    # -- the controller face --------------------------------------------------------------------
+    def plan(
+        self,
+        ego: EgoState,
+        obstacles: Sequence[np.ndarray] = (),
+        leader: np.ndarray | None = None,
+        pedestrians: Sequence[Sequence[float]] = (),
+    ) -> Plan:
+        t0 = time.perf_counter()
+        ego, obs, lead, _ = validate(self.config, ego, obstacles, leader, pedestrians)
+        wins = windows(self.config, obs)
+        if self.mode == "side-fixed" and 2 ** len(wins) > self.config.mpc.max_side_combinations:
+            raise ValueError(
+                f"{2 ** len(wins)} side combinations ({len(wins)} windows) exceed mpc.max_side_combinations = "
+                f"{self.config.mpc.max_side_combinations}; use mode='mixed-integer' for this many obstacles"
+            )
+        lead_lo = self.lead_bounds(lead)
+        iterations = qps = 0
+        for hard in (False, True):
+            if self.mode == "side-fixed":
+                best, sides, it, nq = self._side_fixed(ego, obs, wins, lead_lo, hard)
+            else:
+                from bmpc.control.mixed_integer import solve_mixed_integer
+
+                best, sides, it, nq = solve_mixed_integer(self, ego, obs, lead_lo, hard)
+            iterations += it
+            qps += nq
+            if best is not None:
+                return self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps)
+        return self._fallback(ego, len(obs), "infeasible within the hard bounds", t0, iterations, qps)
+
+    def _side_fixed(self, ego, obs, wins: list[Window], lead_lo, hard: bool):
+        cfg, big = self.config, self.config.mpc.inactive_bound
+        far, near = reachable(cfg, ego.x, ego.v, hard)
+        best: QPResult | None = None
+        best_sides: tuple[str, ...] = ()
+        iterations = qps = 0
+        for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
+            lo, hi = side_bounds(cfg, obs, wins, sides, big)
+            if (lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any():
+                continue  # provably infeasible: no plan within the limits reaches these bounds
+            res = self._fast.solve(self.qp_input(ego, lo, hi, lead_lo, hard))
+            iterations += res.iterations
+            qps += 1
+            if res.feasible and (best is None or res.cost < best.cost):
+                best, best_sides = res, sides
+        return best, best_sides, iterations, qps
+
+    def _plan_from(self, ego, res: QPResult, obs, wins: list[Window], sides, hard: bool, t0: float, iterations: int, qps: int) -> Plan:
+        cfg = self.config
+        per_obstacle = ["none"] * len(obs)
+        for w, side in zip(wins, sides, strict=True):
+            if per_obstacle[w.obstacle] == "none" or side == "yield":
+                per_obstacle[w.obstacle] = side
+        a = res.a.copy()
+        a[0] = no_reverse(ego.v, a[0], cfg.dt)
+        x, v = res.x.copy(), res.v.copy()
+        x[0], v[0] = ego.x, ego.v
+        state = "free" if not wins else ("yield" if "yield" in sides else "pass")
+        return Plan(
+            accel=float(a[0]),
+            x=x,
+            v=v,
+            a=a,
+            cost=float(res.cost),
+            sides=tuple(per_obstacle),
+            status="optimal-hard" if hard else "optimal",
+            state=state,
+            solve_time_s=time.perf_counter() - t0,
+            iterations=iterations,
+            qps=qps,
+        )

@@ -1,0 +1,243 @@
+"""The B-MPC quadratic program of eq. (2)-(3), written once in cvxpy.
+
+Decision variables over the horizon N (rows k = 0..N): positions x, speeds v (N+1 each) and
+accelerations a (N); the input changes are a_k - a_{k-1} with a_{-1} the acceleration applied at the
+previous step. World-frame dynamics (the AV drives toward -x, v >= 0 is its speed):
+
+    x_{k+1} = x_k - dt v_k,   v_{k+1} = v_k + dt a_k.
+
+Cost (eq. 3, normalized as documented in ``bmpc.config.MPC``):
+
+    J = w_target ((x_N - r_N)/s_x)^2 + w_jerk sum_k ((a_k - a_{k-1})/s_du)^2
+        + w_acc sum_k (a_k/s_a)^2 + w_speed sum_{k>=1} ((v_k - v_ref)/s_v)^2.
+
+Constraints: the dynamics and the initial state (A_eq Z = B_eq); speed bounds; acceleration and
+jerk limits (parameters, so one problem serves the comfortable and the hard limits); a lower and an
+upper bound on every x_{k+1} (the collision constraints of eq. 4 once each window's side is fixed,
++-``inactive_bound`` where none applies); and the car-following constraint
+x_{k+1} - h v_{k+1} >= leader_k + L + gap_0.
+
+Every parameter enters affinely, so the problem is DPP and is compiled once. The hot path
+(``FastQP``) takes the compiled problem data from cvxpy once, records the affine maps from the
+parameter values to the QP vectors (q, b) and the constant, and then feeds Clarabel directly,
+updating only q and b in place. ``CvxpyQP`` solves the same problem through ``Problem.solve``; a
+test checks that the two agree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import clarabel
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
+
+from bmpc.config import Config
+
+
+@dataclass(frozen=True)
+class QPInput:
+    """The values of every parameter of the QP."""
+
+    x0: float
+    v0: float
+    a_prev: float
+    target: float  # r_N [m]
+    lo: np.ndarray  # (N,) lower bounds of x_{k+1} [m]
+    hi: np.ndarray  # (N,) upper bounds of x_{k+1} [m]
+    lead: np.ndarray  # (N,) lower bounds of x_{k+1} - h v_{k+1} [m]
+    hard: bool  # hard bounds instead of the comfortable limits
+
+
+@dataclass(frozen=True)
+class QPResult:
+    feasible: bool
+    x: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    cost: float
+    iterations: int
+    status: str
+
+
+class Model:
+    """The cvxpy problem: variables, parameters, constraints and cost. Built once per controller."""
+
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        n, dt, veh, w = cfg.horizon_steps, cfg.dt, cfg.vehicle, cfg.mpc
+        self.x = cp.Variable(n + 1, name="x")
+        self.v = cp.Variable(n + 1, name="v")
+        self.a = cp.Variable(n, name="a")
+        self.p_x0 = cp.Parameter(name="x0")
+        self.p_v0 = cp.Parameter(name="v0")
+        self.p_a_prev = cp.Parameter(name="a_prev")
+        self.p_target = cp.Parameter(name="target")
+        self.p_lo = cp.Parameter(n, name="lo")
+        self.p_hi = cp.Parameter(n, name="hi")
+        self.p_lead = cp.Parameter(n, name="lead")
+        self.p_a_min = cp.Parameter(name="a_min")
+        self.p_a_max = cp.Parameter(name="a_max")
+        self.p_du_min = cp.Parameter(name="du_min")  # jerk lower limit times dt
+        self.p_du_max = cp.Parameter(name="du_max")
+        x, v, a = self.x, self.v, self.a
+        du = cp.hstack([a[:1] - self.p_a_prev, a[1:] - a[:-1]])
+        self.constraints = [
+            x[0] == self.p_x0,
+            v[0] == self.p_v0,
+            x[1:] == x[:-1] - dt * v[:-1],
+            v[1:] == v[:-1] + dt * a,
+            v >= veh.v_min,
+            v <= veh.v_max,
+            a >= self.p_a_min,
+            a <= self.p_a_max,
+            du >= self.p_du_min,
+            du <= self.p_du_max,
+            x[1:] >= self.p_lo,
+            x[1:] <= self.p_hi,
+            x[1:] - veh.headway_s * v[1:] >= self.p_lead,
+        ]
+        # Eq. (3), each square expanded so that cvxpy sees quadratic forms of whole variables (no
+        # auxiliary variables: half the QP's size). The terms constant in the decision variables
+        # (w_t (r/s_x)^2, w_j (a_prev/s_du)^2, w_s N (v_ref/s_v)^2) are added by ``constant``.
+        wt, wj = w.w_target / w.scale_x**2, w.w_jerk / w.scale_du**2
+        wa, ws = w.w_acc / w.scale_a**2, w.w_speed / w.scale_v**2
+        diff = np.eye(n) - np.eye(n, k=-1)  # (D a)_k = a_k - a_{k-1}, with a_{-1} handled below
+        qx = np.zeros((n + 1, n + 1))
+        qx[n, n] = wt
+        qv = ws * np.diag(np.r_[0.0, np.ones(n)])
+        qa = wa * np.eye(n) + wj * diff.T @ diff
+        self.objective = (
+            cp.quad_form(x, qx)
+            - 2 * wt * self.p_target * x[n]  # J_target = wt (x_N - r_N)^2
+            + cp.quad_form(a, qa)
+            - 2 * wj * self.p_a_prev * a[0]  # J_jerk = wj sum (a_k - a_{k-1})^2, J_acc = wa sum a_k^2
+            + cp.quad_form(v, qv)
+            - 2 * ws * veh.v_ref * cp.sum(v[1:])  # J_speed = ws sum (v_k - v_ref)^2
+        )
+        self._weights = (wt, wj, ws)
+        self.problem = cp.Problem(cp.Minimize(self.objective), self.constraints)
+
+    def values(self, qp: QPInput) -> dict[cp.Parameter, float | np.ndarray]:
+        """The value of every parameter for ``qp``."""
+        veh, dt = self.cfg.vehicle, self.cfg.dt
+        if qp.hard:
+            a_min, a_max, j_min, j_max = veh.a_min_hard, veh.a_max_hard, veh.j_min_hard, veh.j_max_hard
+        else:
+            a_min, a_max, j_min, j_max = veh.a_min_comf, veh.a_max_comf, veh.j_min_comf, veh.j_max_comf
+        return {
+            self.p_x0: qp.x0,
+            self.p_v0: qp.v0,
+            self.p_a_prev: qp.a_prev,
+            self.p_target: qp.target,
+            self.p_lo: qp.lo,
+            self.p_hi: qp.hi,
+            self.p_lead: qp.lead,
+            self.p_a_min: a_min,
+            self.p_a_max: a_max,
+            self.p_du_min: j_min * dt,
+            self.p_du_max: j_max * dt,
+        }
+
+    def set(self, qp: QPInput) -> None:
+        for param, value in self.values(qp).items():
+            param.value = value
+
+    def constant(self, qp: QPInput) -> float:
+        """The part of J that does not depend on the decision variables."""
+        wt, wj, ws = self._weights
+        n, v_ref = self.cfg.horizon_steps, self.cfg.vehicle.v_ref
+        return wt * qp.target**2 + wj * qp.a_prev**2 + ws * n * v_ref**2
+
+
+class CvxpyQP:
+    """The reference path: ``Problem.solve`` with Clarabel."""
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+
+    def solve(self, qp: QPInput) -> QPResult:
+        m = self.model
+        m.set(qp)
+        try:
+            m.problem.solve(solver=cp.CLARABEL)
+        except cp.SolverError as exc:
+            return _infeasible(m.cfg, f"solver error: {exc}", 0)
+        stats = m.problem.solver_stats
+        iters = int(stats.num_iters or 0) if stats is not None else 0
+        if m.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return _infeasible(m.cfg, m.problem.status, iters)
+        cost = float(m.problem.value) + m.constant(qp)
+        return QPResult(True, m.x.value.copy(), m.v.value.copy(), m.a.value.copy(), cost, iters, m.problem.status)
+
+
+class FastQP:
+    """The same QP fed to Clarabel directly; only q and b change between solves."""
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+        n = model.cfg.horizon_steps
+        zero = QPInput(0.0, 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n), np.zeros(n), hard=False)
+        model.set(zero)
+        data, _, _ = model.problem.get_problem_data(cp.CLARABEL)
+        self._param_prob = data["param_prob"]
+        self._cones = dims_to_solver_cones(data["dims"])
+        params = model.problem.parameters()
+        sizes = [int(np.prod(p.shape)) if p.shape else 1 for p in params]
+        self._slices, start = [], 0
+        for size in sizes:
+            self._slices.append(slice(start, start + size))
+            start += size
+        self._params = params
+        base = self._apply(np.zeros(start))
+        self._P = sp.triu(base[0]).tocsc()
+        self._A = (-base[3]).tocsc()  # cvxpy: A z + b in K; Clarabel: A z + s = b, s in K
+        self._q0, self._d0, self._b0 = base[1], base[2], base[4]
+        cols_q, cols_d, cols_b = [], [], []
+        for j in range(start):
+            theta = np.zeros(start)
+            theta[j] = 1.0
+            P, q, d, A, b = self._apply(theta)
+            if (base[0] != P).nnz or (base[3] != A).nnz:
+                raise RuntimeError("parameters must enter q and b only")
+            cols_q.append(q - self._q0)
+            cols_d.append(d - self._d0)
+            cols_b.append(b - self._b0)
+        self._Q, self._D, self._B = np.stack(cols_q, 1), np.array(cols_d), np.stack(cols_b, 1)
+        offsets = self._param_prob.var_id_to_col
+        self._ix = offsets[model.x.id], offsets[model.v.id], offsets[model.a.id]
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False  # keeps data updates allowed
+        self._solver = clarabel.DefaultSolver(self._P, self._q0.copy(), self._A, self._b0.copy(), self._cones, settings)
+
+    def _apply(self, theta: np.ndarray):
+        values = {p.id: theta[s].reshape(p.shape) if p.shape else theta[s][0] for p, s in zip(self._params, self._slices, strict=True)}
+        P, q, d, A, b = self._param_prob.apply_parameters(values, keep_zeros=True, quad_obj=True)
+        return sp.csc_array(P), np.asarray(q, dtype=float), float(d), sp.csc_array(A), np.asarray(b, dtype=float)
+
+    def solve(self, qp: QPInput) -> QPResult:
+        m = self.model
+        values = m.values(qp)
+        theta = np.concatenate([np.atleast_1d(values[p]) for p in self._params]).astype(float)
+        q = self._q0 + self._Q @ theta
+        b = self._b0 + self._B @ theta
+        self._solver.update(q=q, b=b)
+        sol = self._solver.solve()
+        status = str(sol.status)
+        iters = int(sol.iterations)
+        if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+            return _infeasible(m.cfg, status, iters)
+        z = np.asarray(sol.x)
+        n = m.cfg.horizon_steps
+        ix, iv, ia = self._ix
+        cost = float(sol.obj_val) + self._d0 + float(self._D @ theta) + m.constant(qp)
+        return QPResult(True, z[ix : ix + n + 1].copy(), z[iv : iv + n + 1].copy(), z[ia : ia + n].copy(), cost, iters, status)
+
+
+def _infeasible(cfg: Config, status: str, iterations: int) -> QPResult:
+    n = cfg.horizon_steps
+    nan = np.full(n + 1, np.nan)
+    return QPResult(False, nan, nan.copy(), np.full(n, np.nan), float("inf"), iterations, status)

@@ -1,0 +1,118 @@
+"""The controller face shared by B-MPC and the baseline: ``plan(ego, obstacles, leader, pedestrians)``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from bmpc.config import Config
+
+STATUSES = ("optimal", "optimal-hard", "fallback", "rule")
+SIDES = ("yield", "pass", "none")
+
+
+@dataclass(frozen=True)
+class EgoState:
+    """The AV now: centre x [m] (world frame, driving toward -x), speed v >= 0 [m/s], and the
+    acceleration a [m/s^2] applied at the previous step (positive = speeding up)."""
+
+    x: float
+    v: float
+    a: float = 0.0
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A controller's answer. ``x``, ``v`` have N+1 rows from the current state; ``a`` has N rows.
+
+    Row k of ``a`` acts from t + k dt; jerk_k = (a_k - a_{k-1}) / dt with a_{-1} = ego.a.
+    ``accel`` == ``a[0]`` is applied now, with v + dt accel >= 0. ``cost`` is J of eq. (3)
+    (inf on fallback, nan for the baseline); ``sides`` has one of "yield"/"pass"/"none" per
+    obstacle; ``iterations`` sums the solver iterations of every QP solved for this plan.
+    """
+
+    accel: float
+    x: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    cost: float
+    sides: tuple[str, ...]
+    status: str
+    state: str
+    reason: str = ""
+    solve_time_s: float = 0.0
+    iterations: int = 0
+    qps: int = field(default=0, compare=False)  # QPs solved (for the benchmark)
+
+
+class Controller(Protocol):
+    config: Config
+
+    def plan(
+        self,
+        ego: EgoState,
+        obstacles: Sequence[np.ndarray] = (),
+        leader: np.ndarray | None = None,
+        pedestrians: Sequence[Sequence[float]] = (),
+    ) -> Plan: ...
+
+
+def validate(
+    cfg: Config, ego: EgoState, obstacles: Sequence[np.ndarray], leader: np.ndarray | None, pedestrians: Sequence[Sequence[float]]
+) -> tuple[EgoState, list[np.ndarray], np.ndarray | None, list[np.ndarray]]:
+    """Check a caller's input; raise ValueError with a clear message. Returns normalized copies."""
+    n = cfg.horizon_steps
+    for name in ("x", "v", "a"):
+        value = getattr(ego, name)
+        if not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value):
+            raise ValueError(f"ego.{name} must be a finite number, got {value!r}")
+    if ego.v < -1e-6:
+        raise ValueError(f"ego.v must be >= 0 (speed along the direction of travel), got {ego.v}")
+    ego = EgoState(float(ego.x), max(float(ego.v), 0.0), float(ego.a))
+    obs = []
+    for i, o in enumerate(obstacles):
+        arr = np.asarray(o, dtype=float)
+        if arr.shape != (n, 4):
+            raise ValueError(f"obstacle {i} must have shape ({n}, 4) (x_min, x_max, y_min, y_max per step), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"obstacle {i} has NaN or infinite values")
+        if (arr[:, 0] > arr[:, 1]).any() or (arr[:, 2] > arr[:, 3]).any():
+            raise ValueError(f"obstacle {i} has an inverted rectangle (x_min > x_max or y_min > y_max)")
+        obs.append(arr)
+    lead = None
+    if leader is not None:
+        lead = np.asarray(leader, dtype=float)
+        if lead.shape != (n,):
+            raise ValueError(f"leader must have shape ({n},) (predicted centre x per step), got {lead.shape}")
+        if not np.isfinite(lead).all():
+            raise ValueError("leader has NaN or infinite values")
+    peds = []
+    for i, p in enumerate(pedestrians):
+        arr = np.asarray(p, dtype=float)
+        if arr.shape != (4,) or not np.isfinite(arr).all():
+            raise ValueError(f"pedestrian {i} must be 4 finite numbers (x, y, vx, vy), got {p!r}")
+        peds.append(arr)
+    return ego, obs, lead, peds
+
+
+def no_reverse(v: float, accel: float, dt: float) -> float:
+    """The acceleration nearest ``accel`` with v + dt * accel >= 0 in floating point."""
+    accel = max(accel, -v / dt)
+    while v + dt * accel < 0.0:
+        accel = float(np.nextafter(accel, np.inf))
+    return accel
+
+
+def rollout(cfg: Config, ego: EgoState, accels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Euler-integrate accelerations (clipped so the speed never goes below 0): x, v (N+1) and a (N)."""
+    n, dt = cfg.horizon_steps, cfg.dt
+    x, v, a = np.empty(n + 1), np.empty(n + 1), np.array(accels, dtype=float)
+    x[0], v[0] = ego.x, ego.v
+    for k in range(n):
+        a[k] = no_reverse(v[k], a[k], dt)
+        x[k + 1] = x[k] - dt * v[k]
+        v[k + 1] = max(v[k] + dt * a[k], 0.0)
+    return x, v, a

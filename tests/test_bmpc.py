@@ -1,0 +1,211 @@
+import numpy as np
+import pytest
+
+from bmpc.config import Config
+from bmpc.control import BMPC, EgoState
+from bmpc.control.collision import active_rows, windows
+from bmpc.control.handbuilt import HandBuiltQP, solve_piqp
+from bmpc.control.qp import CvxpyQP, Model
+from tests.control_scenarios import crossing_rect, random_scenario
+
+
+@pytest.fixture(scope="module")
+def ctrl():
+    return BMPC()
+
+
+def check_plan(cfg: Config, ego: EgoState, plan, obstacles) -> None:
+    """Dynamics, limits and clearance, checked on the returned arrays (not the solver status)."""
+    n, dt, veh = cfg.horizon_steps, cfg.dt, cfg.vehicle
+    tol = 1e-6
+    assert plan.x.shape == (n + 1,) and plan.v.shape == (n + 1,) and plan.a.shape == (n,)
+    assert plan.x[0] == ego.x and plan.v[0] == ego.v
+    assert plan.accel == plan.a[0]
+    assert ego.v + dt * plan.accel >= 0.0
+    if plan.status not in ("optimal", "optimal-hard"):
+        return
+    hard = plan.status == "optimal-hard"
+    a_lo, a_hi = (veh.a_min_hard, veh.a_max_hard) if hard else (veh.a_min_comf, veh.a_max_comf)
+    j_lo, j_hi = (veh.j_min_hard, veh.j_max_hard) if hard else (veh.j_min_comf, veh.j_max_comf)
+    np.testing.assert_allclose(plan.x[1:], plan.x[:-1] - dt * plan.v[:-1], atol=tol)
+    np.testing.assert_allclose(plan.v[1:], plan.v[:-1] + dt * plan.a, atol=tol)
+    assert (plan.v >= veh.v_min - tol).all() and (plan.v <= veh.v_max + tol).all()
+    assert (plan.a >= a_lo - tol).all() and (plan.a <= a_hi + tol).all()
+    jerk = np.diff(np.r_[ego.a, plan.a]) / dt
+    assert (jerk >= j_lo - 1e-4).all() and (jerk <= j_hi + 1e-4).all()
+    reach = veh.length / 2 + veh.dx_uncertainty
+    for rect, side in zip(obstacles, plan.sides, strict=True):
+        act = np.nonzero(active_rows(cfg, rect))[0]
+        front, rear = plan.x[act + 1] - reach, plan.x[act + 1] + reach
+        behind = front >= rect[act, 1] - tol
+        beyond = rear <= rect[act, 0] + tol
+        assert (behind | beyond).all(), f"plan overlaps obstacle ({side})"
+
+
+def test_problem_is_dpp(ctrl):
+    assert ctrl.model.problem.is_dpp()
+
+
+def test_free_road_keeps_the_speed_limit(cfg):
+    """Closed loop from x_spawn to the destination: within v_ref +- 0.5 from 3 s on."""
+    ctrl = BMPC(cfg)
+    for v0 in (14.0, 16.0):
+        ego, t, speeds = EgoState(cfg.traffic.x_spawn, v0, 0.0), 0.0, []
+        while ego.x - cfg.vehicle.length / 2 > cfg.road.destination_x:
+            plan = ctrl.plan(ego)
+            assert plan.status == "optimal" and plan.state == "free"
+            if t >= 3.0:
+                speeds.append(ego.v)
+            ego = EgoState(ego.x - cfg.dt * ego.v, ego.v + cfg.dt * plan.accel, plan.accel)
+            t += cfg.dt
+        assert abs(np.array(speeds) - cfg.vehicle.v_ref).max() <= 0.5
+
+
+def test_fast_path_equals_problem_solve(cfg, ctrl):
+    ref = CvxpyQP(Model(cfg))
+    rng = np.random.default_rng(11)
+    for _ in range(25):
+        ego, rect = random_scenario(cfg, rng)
+        wins = windows(cfg, [rect])
+        for side in ("yield", "pass"):
+            from bmpc.control.collision import side_bounds
+
+            lo, hi = side_bounds(cfg, [rect], wins, (side,) * len(wins), cfg.mpc.inactive_bound)
+            qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), False)
+            a, b = ctrl._fast.solve(qp), ref.solve(qp)
+            assert a.feasible == b.feasible
+            if a.feasible:
+                assert abs(a.cost - b.cost) <= 1e-6 * max(1.0, abs(b.cost))
+                np.testing.assert_allclose(a.a, b.a, atol=1e-4)
+
+
+def test_side_fixed_equals_handbuilt_piqp(cfg, ctrl):
+    """>= 200 seeded single-obstacle scenarios: the optimum matches a hand-built QP solved by PIQP."""
+    from bmpc.control.collision import side_bounds
+
+    hb = HandBuiltQP(cfg)
+    rng = np.random.default_rng(2024)
+    compared = 0
+    for _ in range(200):
+        ego, rect = random_scenario(cfg, rng)
+        plan = ctrl.plan(ego, [rect])
+        check_plan(cfg, ego, plan, [rect])
+        if plan.status == "fallback":
+            continue
+        wins = windows(cfg, [rect])
+        best = np.inf
+        for sides in [("yield",) * len(wins), ("pass",) * len(wins)] if wins else [()]:
+            lo, hi = side_bounds(cfg, [rect], wins, sides, cfg.mpc.inactive_bound)
+            ok, cost, _ = solve_piqp(hb, ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), plan.status == "optimal-hard"))
+            if ok:
+                best = min(best, cost)
+        assert np.isfinite(best)
+        assert abs(plan.cost - best) / abs(best) <= 1e-4
+        compared += 1
+    assert compared >= 150
+
+
+def test_pruning_never_drops_the_winner(cfg, ctrl):
+    """Full enumeration (no pruning) gives the same optimum as the pruned search."""
+    from bmpc.control.collision import side_bounds
+
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        ego, rect = random_scenario(cfg, rng)
+        rect2 = crossing_rect(cfg, float(rng.uniform(-10, -5)), float(rng.uniform(-6, -3)), 1.2)
+        obs = [rect, rect2]
+        plan = ctrl.plan(ego, obs)
+        wins = windows(cfg, obs)
+        import itertools
+
+        for hard in (False, True):
+            costs = []
+            for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
+                lo, hi = side_bounds(cfg, obs, wins, sides, cfg.mpc.inactive_bound)
+                res = ctrl._fast.solve(ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), hard))
+                if res.feasible:
+                    costs.append(res.cost)
+            if costs:
+                assert plan.status == ("optimal-hard" if hard else "optimal")
+                assert plan.cost == pytest.approx(min(costs), rel=1e-9)
+                break
+        else:
+            assert plan.status == "fallback"
+
+
+def test_yields_to_a_crossing_pedestrian_and_passes_a_far_one(cfg, ctrl):
+    rect = crossing_rect(cfg, 0.0, -4.0, 1.25)
+    far = ctrl.plan(EgoState(45.0, 15.0, 0.0), [rect])
+    assert far.status == "optimal" and far.sides == ("yield",) and far.state == "yield"
+    check_plan(cfg, EgoState(45.0, 15.0, 0.0), far, [rect])
+    last = np.nonzero(active_rows(cfg, rect))[0][-1]
+    assert far.x[last + 1] - cfg.vehicle.length / 2 > rect[last, 1]  # short of them until they leave the lane
+    assert far.x[-1] < rect[-1, 0]  # and through the crosswalk by the end of the horizon
+    # a pedestrian that only enters the lane after 4 s: the AV at 20 m passes first
+    late = crossing_rect(cfg, 0.0, -8.0, 1.2)
+    near = ctrl.plan(EgoState(20.0, 15.0, 0.0), [late])
+    assert near.status == "optimal" and near.sides == ("pass",)
+    none = ctrl.plan(EgoState(20.0, 15.0, 0.0), [crossing_rect(cfg, 0.0, 2.0, 1.0)])
+    assert none.sides == ("none",) and none.state == "free"
+
+
+def test_escalates_to_hard_bounds_then_falls_back(cfg, ctrl):
+    rect = np.tile([-1.0, 1.0, -3.0, -0.5], (cfg.horizon_steps, 1))  # standing in the lane
+    hard = ctrl.plan(EgoState(24.0, 15.0, 0.0), [rect])
+    assert hard.status == "optimal-hard"
+    check_plan(cfg, EgoState(24.0, 15.0, 0.0), hard, [rect])
+    assert hard.a.min() < cfg.vehicle.a_min_comf
+    fb = ctrl.plan(EgoState(10.0, 15.0, 0.5), [rect])
+    assert fb.status == "fallback" and fb.reason and fb.cost == np.inf and fb.sides == ("none",)
+    veh = cfg.vehicle
+    assert fb.accel == max(veh.a_min_hard, 0.5 - veh.j_max_hard * cfg.dt, -15.0 / cfg.dt)
+
+
+def test_follows_the_leader(cfg, ctrl):
+    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
+    leader = 0.0 - 5.0 * ts  # slow car 45 m ahead
+    plan = ctrl.plan(EgoState(45.0, 15.0, 0.0), leader=leader)
+    assert plan.status == "optimal"
+    veh = cfg.vehicle
+    gap = plan.x[1:] - veh.headway_s * plan.v[1:] - leader
+    assert (gap >= veh.length + veh.standstill_gap - 1e-6).all()
+    assert plan.accel < 0
+
+
+def test_too_many_windows_suggests_mixed_integer(cfg, ctrl):
+    obs = [crossing_rect(cfg, -10.0 * i, -4.0, 1.25) for i in range(5)]
+    with pytest.raises(ValueError, match="mixed-integer"):
+        ctrl.plan(EgoState(50.0, 15.0, 0.0), obs)
+
+
+def test_mixed_integer_agrees_with_side_fixed(cfg, ctrl):
+    """>= 30 scenarios with one unbroken window, >= 10 with both sides feasible, costs > 1 % apart."""
+    from bmpc.control.collision import side_bounds
+
+    mi = BMPC(cfg, mode="mixed-integer")
+    rng = np.random.default_rng(77)
+    checked = both = 0
+    while checked < 30 or both < 10:
+        ego, rect = random_scenario(cfg, rng)
+        wins = windows(cfg, [rect])
+        if len(wins) != 1:
+            continue
+        sf = ctrl.plan(ego, [rect])
+        if sf.status != "optimal":
+            continue
+        costs = []
+        for side in ("yield", "pass"):
+            lo, hi = side_bounds(cfg, [rect], wins, (side,), cfg.mpc.inactive_bound)
+            res = ctrl._fast.solve(ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), False))
+            if res.feasible:
+                costs.append(res.cost)
+        two = len(costs) == 2 and abs(costs[0] - costs[1]) > 0.01 * min(costs)
+        if checked >= 30 and not two:
+            continue
+        m = mi.plan(ego, [rect])
+        assert m.status == "optimal"
+        rel = (m.cost - sf.cost) / abs(sf.cost)
+        assert -1e-6 <= rel <= 1.01e-4, rel
+        assert m.sides == sf.sides
+        checked += 1
+        both += two

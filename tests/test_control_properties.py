@@ -1,0 +1,115 @@
+"""Property tests over random states and obstacles (hypothesis)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from bmpc.config import Config
+from bmpc.control import BMPC, BaselineFSM, EgoState
+from bmpc.control.collision import side_bounds, windows
+from bmpc.control.handbuilt import HandBuiltQP
+from bmpc.control.types import STATUSES
+from tests.control_scenarios import crossing_rect
+from tests.test_bmpc import check_plan
+
+CFG = Config()
+CTRL = BMPC(CFG)
+HB = HandBuiltQP(CFG)
+
+egos = st.builds(
+    EgoState,
+    st.floats(-20, 150),
+    st.floats(0, 25),
+    st.floats(-10, 10),
+)
+rects = st.builds(
+    lambda x, y, vy, half: crossing_rect(CFG, x, y, vy, half),
+    st.floats(-5, 40),
+    st.floats(-8, 0),
+    st.floats(0, 2),
+    st.floats(0.2, 1.5),
+)
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def lp_feasible(ego: EgoState, obs: list[np.ndarray], margin: float) -> bool:
+    """Is some side combination feasible within the hard bounds, with ``margin`` on every inequality?"""
+    import itertools
+
+    wins = windows(CFG, obs)
+    m_eq = HB.n_eq
+    A = sp.csr_matrix(HB.A)
+    for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
+        lo, hi = side_bounds(CFG, obs, wins, sides, CFG.mpc.inactive_bound)
+        _, l, u, _ = HB.vectors(CTRL.qp_input(ego, lo, hi, CTRL.lead_bounds(None), True))
+        G = A[m_eq:]
+        res = linprog(
+            np.zeros(HB.nz),
+            A_ub=sp.vstack([G, -G]),
+            b_ub=np.r_[u[m_eq:] - margin, -(l[m_eq:] + margin)],
+            A_eq=A[:m_eq],
+            b_eq=l[:m_eq],
+            bounds=(None, None),
+            method="highs",
+        )
+        if res.status == 0:
+            return True
+    return False
+
+
+@SETTINGS
+@given(ego=egos, obs=st.lists(rects, max_size=2))
+def test_valid_input_never_raises_and_status_is_documented(ego, obs):
+    plan = CTRL.plan(ego, obs)
+    assert plan.status in STATUSES[:3]
+    assert len(plan.sides) == len(obs)
+    check_plan(CFG, ego, plan, obs)
+
+
+@SETTINGS
+@given(ego=egos, obs=st.lists(rects, min_size=1, max_size=1))
+def test_falls_back_exactly_when_nothing_is_feasible(ego, obs):
+    plan = CTRL.plan(ego, obs)
+    if lp_feasible(ego, obs, 1e-3):
+        assert plan.status != "fallback"
+    if not lp_feasible(ego, obs, 0.0):
+        assert plan.status == "fallback"
+
+
+@settings(max_examples=40, deadline=None)
+@given(ego=egos, ped=st.tuples(st.floats(-5, 40), st.floats(-6, 3), st.floats(-1, 1), st.floats(-1, 2)))
+def test_baseline_valid_input(ego, ped):
+    plan = BaselineFSM(CFG).plan(ego, pedestrians=[ped])
+    assert plan.status == "rule" and np.isnan(plan.cost)
+    assert plan.accel == plan.a[0] and ego.v + CFG.dt * plan.accel >= 0
+
+
+N = CFG.horizon_steps
+GOOD = crossing_rect(CFG, 0.0, -4.0, 1.2)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"obstacles": [np.zeros((N - 1, 4))]}, "shape"),
+        ({"obstacles": [np.where(np.arange(N * 4).reshape(N, 4) == 7, np.nan, GOOD)]}, "NaN"),
+        ({"obstacles": [GOOD[:, [1, 0, 2, 3]]]}, "inverted"),
+        ({"leader": np.zeros(N + 1)}, "leader"),
+        ({"leader": np.full(N, np.inf)}, "leader"),
+        ({"pedestrians": [(0.0, 1.0, 2.0)]}, "pedestrian"),
+    ],
+)
+@pytest.mark.parametrize("controller", [CTRL, BaselineFSM(CFG)], ids=["bmpc", "baseline"])
+def test_invalid_input_raises_value_error(controller, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        controller.plan(EgoState(30.0, 10.0, 0.0), **kwargs)
+
+
+@pytest.mark.parametrize("controller", [CTRL, BaselineFSM(CFG)], ids=["bmpc", "baseline"])
+def test_negative_speed(controller):
+    with pytest.raises(ValueError, match="ego.v"):
+        controller.plan(EgoState(30.0, -0.01, 0.0))
+    assert controller.plan(EgoState(30.0, -1e-7, 0.0)).v[0] == 0.0
