@@ -44,14 +44,14 @@ def lp_feasible(ego: EgoState, obs: list[np.ndarray], margin: float) -> bool:
     A = sp.csr_matrix(HB.A)
     for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
         lo, hi = side_bounds(CFG, obs, wins, sides, CFG.mpc.inactive_bound)
-        _, l, u, _ = HB.vectors(CTRL.qp_input(ego, lo, hi, CTRL.lead_bounds(None), True))
+        _, low, up, _ = HB.vectors(CTRL.qp_input(ego, lo, hi, CTRL.lead_bounds(None), True))
         G = A[m_eq:]
         res = linprog(
             np.zeros(HB.nz),
             A_ub=sp.vstack([G, -G]),
-            b_ub=np.r_[u[m_eq:] - margin, -(l[m_eq:] + margin)],
+            b_ub=np.r_[up[m_eq:] - margin, -(low[m_eq:] + margin)],
             A_eq=A[:m_eq],
-            b_eq=l[:m_eq],
+            b_eq=low[:m_eq],
             bounds=(None, None),
             method="highs",
         )
@@ -110,6 +110,6 @@ def test_invalid_input_raises_value_error(controller, kwargs, message):
 
 @pytest.mark.parametrize("controller", [CTRL, BaselineFSM(CFG)], ids=["bmpc", "baseline"])
 def test_negative_speed(controller):
-    with pytest.raises(ValueError, match="ego.v"):
+    with pytest.raises(ValueError, match=r"ego\.v"):
         controller.plan(EgoState(30.0, -0.01, 0.0))
     assert controller.plan(EgoState(30.0, -1e-7, 0.0)).v[0] == 0.0
