@@ -145,10 +145,14 @@ class Predictor:
     measurement_sd: float = _f(0.05, 0.001, 5, "std of the position measurement [m]")
     process_accel_sd: float = _f(0.5, 0.001, 10, "Kalman filter white-acceleration std [m/s^2]")
     k_sigma: float = _f(3.0, 0.5, 10, "rectangle = mean +- k sigma + half the body size [-]")
+    speed_sd_along: float = _f(0.15, 0, 5, "mode velocity uncertainty along the direction of walking [m/s]")
+    speed_sd_cross: float = _f(0.03, 0, 5, "mode velocity uncertainty across the direction of walking [m/s]")
+    speed_sd_wait: float = _f(0.06, 0, 5, "mode velocity uncertainty of a waiting pedestrian [m/s]")
     wait_speed: float = _f(0.15, 0.01, 1, "below this estimated speed the pedestrian waits [m/s]")
+    stopping_fraction: float = _f(0.5, 0, 1, "a walker slower than this share of their walking speed is stopping [-]")
     cross_vy: float = _f(0.3, 0.05, 2, "lateral speed above which a pedestrian off their path crosses [m/s]")
     cross_offset: float = _f(0.15, 0.01, 2, "lateral offset from the sidewalk path that starts a crossing [m]")
-    commit_time: float = _f(0.6, 0.1, 10, "a still pedestrian this long into a gap has rejected it [s]")
+    commit_time: float = _f(0.4, 0.1, 10, "a still pedestrian this long into a gap has rejected it [s]")
     mode_threshold: float = _f(0.5, 0, 1, "tau (p_thres): modes at least this probable are obstacles [-]")
     default_speed: float = _f(1.25, 0.1, 3, "walking speed assumed before any is observed [m/s]")
 
@@ -160,7 +164,7 @@ class Traffic:
     spawn_gap_min: float = _f(1.0, 0, 100, "Table II t_spawn, lower [s]")
     spawn_gap_max: float = _f(8.0, 0, 100, "Table II t_spawn, upper [s]")
     min_time_gap: float = _f(2.0, 0, 100, "Table II t_min: spawn held until this long after the last [s]")
-    x_spawn: float = _f(100.0, 10, 1000, "AVs appear here (16 m/s x 5 s horizon + 20 m before the zone) [m]")
+    x_spawn: float = _f(150.0, 10, 1000, "AVs appear here: > 16 m/s x 8 s, so the next AV is seen when a gap starts [m]")
 
 
 @dataclass(frozen=True)

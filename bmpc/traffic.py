@@ -43,8 +43,7 @@ class TrafficStream:
             gap, speed = self._draw()
             t_next = t_next + gap
         self._next_time = t_next
-        self._next_speed = speed
-        self._initial.reverse()  # front-most first
+        self._next_speed = speed  # spawned earliest = travelled furthest: the list is front-most first
 
     def _draw(self) -> tuple[float, float]:
         tr = self._cfg.traffic

@@ -138,6 +138,67 @@ def eval_ped(
     write_bytes_atomic(out_file, json.dumps({"horizons": table.to_dict(orient="records")}, indent=2).encode())
 
 
+@app.command("simulate")
+def simulate_cmd(
+    n: Annotated[int, typer.Option("--n", min=1, help="Pedestrians (episodes) per controller.")] = 500,
+    controller: Annotated[str, typer.Option(help="bmpc, baseline or both.")] = "both",
+    seed: Annotated[int, typer.Option(min=0, help="Base seed: episode i uses SeedSequence(seed, spawn_key=(i,)).")] = 0,
+    out_dir: Annotated[Path | None, typer.Option("--out", help="Run folder [default: runs/<UTC timestamp>].")] = None,
+    model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Worker processes of the embedded Dask cluster [default: one per core].")
+    ] = None,
+    scheduler: Annotated[str | None, typer.Option(help="Use an existing Dask scheduler instead, e.g. tcp://HOST:8786.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Finish a run in --out: only the missing episodes run.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Simulate the crosswalk with both controllers; one Rerun recording per episode (.rrd)."""
+    import os
+    from datetime import UTC, datetime
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from bmpc.sim.runner import simulate, validate_run
+
+    cfg = _config(config, set_)
+    choices = {"both": ("bmpc", "baseline"), "bmpc": ("bmpc",), "baseline": ("baseline",)}
+    if controller not in choices:
+        raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc, baseline or both)")
+    run_dir = out_dir if out_dir is not None else Path("runs") / datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    k = workers if workers is not None else (os.cpu_count() or 1)
+    validate_run(cfg, model, run_dir, n, choices[controller], k, resume, scheduler)
+    columns = [
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[extra]}"),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+    ]
+    with Progress(*columns, console=out, transient=False) as progress:
+        bar = progress.add_task("episodes", total=None, extra="")
+
+        def on_result(res: dict, stats, total: int) -> None:
+            col = ", ".join(f"{c} {v}" for c, v in stats.collisions.items())
+            progress.update(bar, total=total, completed=stats.done, extra=f"collisions: {col}")
+
+        try:
+            stats = simulate(cfg, model, run_dir, n, seed, choices[controller], k, scheduler, resume, on_result)
+        except KeyboardInterrupt:
+            progress.stop()
+            print(f"interrupted: finished episodes are kept in {run_dir}; run again with --resume", file=sys.stderr)
+            raise typer.Exit(130) from None
+    per_ep = stats.episode_s / max(stats.done, 1)
+    per_step = 1e3 * stats.episode_s / max(stats.steps, 1)
+    overhead = 100 * stats.record_s / max(stats.episode_s, 1e-9)
+    out.print(
+        f"{run_dir}: {stats.done} episodes in {stats.wall_s:.1f} s ({stats.skipped} already there); "
+        f"{per_ep:.2f} s per episode, {per_step:.3f} ms per control step, recording +{overhead:.1f} %"
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
     command = typer.main.get_command(app)
@@ -155,6 +216,9 @@ def main(argv: list[str] | None = None) -> None:
         code = getattr(exc, "exit_code", 2)
     except (InputError, ConfigError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        code = 2
+    except OSError as exc:  # a file system refusal we did not foresee: still one line
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         code = 2
     except (typer.Abort, KeyboardInterrupt):
         print("interrupted", file=sys.stderr)

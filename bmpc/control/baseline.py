@@ -63,7 +63,7 @@ class BaselineFSM:
             target = min(veh.a_max_comf, b.speed_gain * (veh.v_ref - ego.v))
         if lead is not None:
             v_lead = max((lead[0] - lead[1]) / dt, 0.0)
-            spacing = (lead[0] + dt * v_lead) - ego.x
+            spacing = ego.x - (lead[0] + dt * v_lead)  # lead[0] is at t + dt; the leader drives toward -x
             desired = veh.length + veh.standstill_gap + veh.headway_s * ego.v
             target = min(target, b.gap_gain * (spacing - desired) + b.rel_speed_gain * (v_lead - ego.v))
         if self.state == "hard-stop":

@@ -172,13 +172,18 @@ def load_model(path: Path) -> GapModel:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: model not found; run `bmpc train-ped` first")
+    return load_model_bytes(path.read_bytes(), str(path))
+
+
+def load_model_bytes(data: bytes, name: str = "model") -> GapModel:
+    """Load a model from the bytes of a skops file, trusting only ``TRUSTED_TYPES``."""
     try:
-        obj = sio.load(path, trusted=TRUSTED_TYPES)
+        obj = sio.loads(data, trusted=TRUSTED_TYPES)
     except Exception as exc:  # skops raises many types for foreign or tampered files
-        raise InputError(f"{path}: not a bmpc gap-acceptance model ({type(exc).__name__}: {exc})".splitlines()[0]) from None
+        raise InputError(f"{name}: not a bmpc gap-acceptance model ({type(exc).__name__}: {exc})".splitlines()[0]) from None
     if not isinstance(obj, CalibratedClassifierCV) or not hasattr(obj, "calibrated_classifiers_"):
-        raise InputError(f"{path}: not a fitted CalibratedClassifierCV")
+        raise InputError(f"{name}: not a fitted CalibratedClassifierCV")
     try:
         return GapModel(obj)
     except (AttributeError, KeyError, IndexError) as exc:
-        raise InputError(f"{path}: not a bmpc gap-acceptance model ({exc})") from None
+        raise InputError(f"{name}: not a bmpc gap-acceptance model ({exc})") from None

@@ -17,9 +17,17 @@ and the AVs (id, centre x, speed). The predictor
    one *cross* mode per gap that starts within the horizon while the pedestrian would still be
    deciding in the zone (the predicted AVs, at constant speed, pass the keep-mode position), plus
    "cross now" while the current gap is open. A cross mode at gap i has probability
-   prod_{j<i}(1 - p_j) p_i, where p_j comes from the gap model on the predicted features;
-5. attaches to every step the Kalman filter's propagated position covariance and the
-   over-approximated rectangle mean +- k sigma + half the body size (k = ``predictor.k_sigma``).
+   prod_{j<i}(1 - p_j) p_i, where p_j comes from the gap model on the predicted features (when
+   the AV that would end gap i is not yet in sight, the earliest it could come is used: one
+   appearing at ``x_spawn`` now, at v_ref);
+5. attaches to every step a covariance, the Kalman filter's position covariance propagated at
+   constant velocity with the *mode's* velocity covariance: the automaton fixes the direction of
+   motion (along the sidewalk when approaching, waiting or walking away, across the road when
+   crossing), so the uncertainty grows along it (``speed_sd_along``) and barely across it
+   (``speed_sd_cross``; ``speed_sd_wait`` when standing): cov_k = P_pos + t_k^2 Sigma_v(state_k).
+   A plain CV filter's isotropic growth would put a pedestrian walking on the sidewalk into the
+   lane within a few seconds. The rectangle is mean +- k sigma + half the body size
+   (k = ``predictor.k_sigma``).
 
 Consumers keep the modes whose probability is at least tau (``mode_threshold``); when none reaches
 tau, the most probable mode is kept, so there is always at least one obstacle.
@@ -52,8 +60,9 @@ class Tracker:
         kf.R = np.eye(2) * p.measurement_sd**2
         g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
         kf.Q = g @ g.T * p.process_accel_sd**2
-        kf.P = np.diag([p.measurement_sd**2, p.measurement_sd**2, 1.0, 1.0])
+        kf.P = np.diag([p.measurement_sd**2, p.measurement_sd**2, 0.25, 0.25])
         self.kf = kf
+        self._prior_speed = p.default_speed
         self.steps = np.arange(1, n + 1) * dt  # time of row k: t + (k+1) dt
         # F^(k+1) and the accumulated process noise, for the covariance at row k.
         self._Fk = np.stack([np.linalg.matrix_power(kf.F, k + 1) for k in range(n)])
@@ -65,10 +74,13 @@ class Tracker:
         self._started = False
 
     def update(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Filter one position; returns the estimated position and velocity."""
+        """Filter one position; returns the estimated position and velocity.
+
+        The first observation sets the position; the velocity starts from the prior: walking at
+        ``default_speed`` along the sidewalk toward the crosswalk (+x), as pedestrians enter."""
         kf = self.kf
         if not self._started:
-            kf.x = np.array([z[0], z[1], 0.0, 0.0])
+            kf.x = np.array([z[0], z[1], self._prior_speed, 0.0])
             self._started = True
         else:
             kf.predict()
@@ -130,6 +142,7 @@ class Predictor:
         self._wait_start: float | None = None
         self._walk_speed = cfg.predictor.default_speed
         self._path_y = cfg.road.sidewalk_y  # running estimate of the sidewalk path's y
+        self._slowing = False
         self._gaps = GapTracker(cfg)
         self._speed = SpeedWindow(cfg)
         self._gap_p = float("nan")
@@ -146,8 +159,11 @@ class Predictor:
         stepped_out = pos[1] - self._path_y > p.cross_offset and vel[1] > p.cross_vy
         if self.state == State.CROSS or pos[1] > road.near_curb_y or stepped_out:
             return State.CROSS
-        if np.hypot(*vel) < p.wait_speed:
+        speed = np.hypot(*vel)
+        if speed < p.wait_speed or (self.state == State.WAIT and speed < p.stopping_fraction * self._walk_speed):
             return State.WAIT
+        if self.state == State.APPROACH and speed < p.stopping_fraction * self._walk_speed and self._slowing:
+            return State.WAIT  # slowing down well below the walking speed: stopping to wait
         return State.APPROACH
 
     def update(self, t: float, z: np.ndarray, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> Prediction:
@@ -167,6 +183,7 @@ class Predictor:
         ped = cfg.pedestrian
         if self.state == State.APPROACH and speed >= 0.8 * ped.speed_min:
             self._walk_speed = float(np.clip(speed, ped.speed_min, ped.speed_max))
+            self._slowing = True  # has walked: from now on a drop in speed means stopping
         wait = 0.0 if self._wait_start is None else t - self._wait_start
 
         gap_started = self._gaps.update(av_ids, av_x, pos[0]) and self._deciding(self.state, pos[0])
@@ -215,6 +232,19 @@ class Predictor:
             mean[:, 0], mean[:, 1] = pos[0] + s * ts, pos[1]
         return mean, states
 
+    def _mode_cov(self, states: np.ndarray) -> np.ndarray:
+        """(N, 2, 2): P_pos + t_k^2 Sigma_v for the direction of motion of the state at row k."""
+        p = self.cfg.predictor
+        t2 = self._steps**2
+        along_x = (states == int(State.APPROACH)) | (states == int(State.WALK_AWAY))
+        crossing = states == int(State.CROSS)
+        sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
+        sy = np.where(crossing, p.speed_sd_along, np.where(along_x, p.speed_sd_cross, p.speed_sd_wait))
+        cov = np.repeat(self._tracker.kf.P[None, :2, :2], len(states), axis=0)
+        cov[:, 0, 0] += t2 * sx**2
+        cov[:, 1, 1] += t2 * sy**2
+        return cov
+
     def _cross_path(self, start: np.ndarray, ts: np.ndarray, states: np.ndarray) -> np.ndarray:
         """Walk +y at the walking speed to the far sidewalk, then +x; fills ``states``."""
         s, far = self._walk_speed, self.cfg.road.far_sidewalk_y
@@ -229,7 +259,6 @@ class Predictor:
     def _propagate(self, pos, vel, wait: float, p_now: float, av_x, av_v) -> tuple[Mode, ...]:
         cfg = self.cfg
         n, dt, half_l = cfg.horizon_steps, cfg.dt, cfg.vehicle.length / 2
-        cov = self._tracker.horizon_cov()
         keep_mean, keep_states = self._keep(pos, vel)
         branches: list[tuple[str, int, float]] = []  # (name, first step of crossing, p)
         if p_now > 0.0:
@@ -247,10 +276,12 @@ class Predictor:
                 xk = keep_mean[k]
                 if not self._deciding(State(keep_states[k]), xk[0]):
                     continue
-                if j + 1 < len(ax) and av[j + 1] > 1e-3:
-                    gap = min(max(traj[j + 1, k] - half_l - xk[0], 0.0) / av[j + 1], cfg.pedestrian.max_gap)
-                else:
-                    gap = cfg.pedestrian.max_gap
+                if j + 1 < len(ax):
+                    nxt_x, nxt_v = traj[j + 1, k], av[j + 1]
+                else:  # the next AV is not in sight: at the earliest it appears at x_spawn now
+                    nxt_v = cfg.vehicle.v_ref
+                    nxt_x = cfg.traffic.x_spawn - nxt_v * self._steps[k]
+                gap = min(max(nxt_x - half_l - xk[0], 0.0) / nxt_v, cfg.pedestrian.max_gap) if nxt_v > 1e-3 else cfg.pedestrian.max_gap
                 waiting = keep_states[k] == int(State.WAIT)
                 if waiting:
                     not_waiting = np.nonzero(keep_states[: k + 1] != int(State.WAIT))[0]
@@ -266,6 +297,7 @@ class Predictor:
         modes, remaining = [], 1.0
 
         def mode(name: str, prob: float, mean: np.ndarray, states: np.ndarray) -> Mode:
+            cov = self._mode_cov(states)
             return Mode(name, prob, states, mean, cov, rectangles(cfg, mean, cov))
 
         for name, k0, p in branches:

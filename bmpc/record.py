@@ -1,0 +1,220 @@
+"""The Rerun recording schema: every entity path and the timeline, in one place.
+
+The simulator turns an ``EpisodeLog`` into one .rrd recording (``encode``); the analysis reads the
+same names back into pandas (``read``). Everything is sent in columns (``send_columns``), once per
+entity at the end of an episode, not one call per scalar per step.
+
+Timeline ``sim_time`` (seconds since the pedestrian appeared). Entities:
+
+| path | kind | content |
+|---|---|---|
+| ``episode`` | static AnyValues | seed, index, controller, config_hash, intent, accepted_gap, walk_start, n_avs, time_capped, ... |
+| ``world/scene/{road,lane,crosswalk,decision_zone}`` | static Boxes2D | the map, for the viewer |
+| ``world/pedestrian/true`` | Boxes2D | the true body |
+| ``world/pedestrian/estimate`` | Points2D | the filtered position |
+| ``world/prediction`` | Boxes2D | retained predicted rectangles, every 0.5 s of the horizon |
+| ``world/avs/<id>`` | Boxes2D | AV footprint and, as a second box, its uncertainty box |
+| ``pedestrian/true`` | AnyValues | x, y, vx, vy, state |
+| ``pedestrian/estimate`` | AnyValues | x, y, vx, vy, state, p_cross, gap_p |
+| ``avs/<id>`` | AnyValues | x, v, a, jerk, status, controller_state, sides, cost, solve_time_s, iterations, spawn_t, arrival_t |
+| ``plots/{speed,accel,solve_time_ms}/<id>`` | Scalars | time series for the viewer |
+| ``events/<kind>`` | TextLog + AnyValues | gap_start, decision, walk_predicted, collision, fallback (av, value) |
+
+Recording ids are deterministic (``<controller>-<seed>-<index>``); Rerun's row ids carry wall-clock
+time, so two runs with the same seed give recordings with identical *content* (what ``read``
+returns), not identical bytes.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import rerun as rr
+
+from bmpc.config import Config
+from bmpc.errors import InputError
+from bmpc.sim.episode import EpisodeLog
+
+APP_ID = "bmpc"
+TIMELINE = "sim_time"
+EPISODE = "episode"
+SCENE = "world/scene"
+PED_TRUE_BOX = "world/pedestrian/true"
+PED_EST_POINT = "world/pedestrian/estimate"
+PREDICTION = "world/prediction"
+AV_BOX = "world/avs"
+PED_TRUE = "pedestrian/true"
+PED_EST = "pedestrian/estimate"
+AVS = "avs"
+PLOTS = "plots"
+EVENTS = "events"
+EVENT_KINDS = ("gap_start", "decision", "walk_predicted", "collision", "fallback")
+AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations")
+# Rerun keys AnyValues components by name across entities: the controller's state gets its own name.
+AV_STATE_FIELD = "controller_state"
+
+
+def _time(t) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn(TIMELINE, duration=np.asarray(t, dtype=float))]
+
+
+def _box(x0: float, x1: float, y0: float, y1: float) -> tuple[list[float], list[float]]:
+    return [(x0 + x1) / 2, (y0 + y1) / 2], [(x1 - x0) / 2, (y1 - y0) / 2]
+
+
+def _scene(rec: rr.RecordingStream, cfg: Config) -> None:
+    road, cw = cfg.road, cfg.road.crosswalk_width / 2
+    x_lo, x_hi = road.destination_x, cfg.traffic.x_spawn
+    items = {
+        "road": (_box(x_lo, x_hi, road.near_curb_y, road.far_curb_y), [90, 90, 90, 255]),
+        "lane": (_box(x_lo, x_hi, *road.lane_y), [120, 120, 120, 255]),
+        "crosswalk": (_box(-cw, cw, road.near_curb_y, road.far_curb_y), [230, 230, 230, 255]),
+        "decision_zone": (
+            _box(road.decision_zone_start, road.decision_zone_end, road.sidewalk_y - 1, road.near_curb_y),
+            [80, 160, 80, 255],
+        ),
+    }
+    for name, ((center, half), color) in items.items():
+        rec.log(f"{SCENE}/{name}", rr.Boxes2D(centers=[center], half_sizes=[half], colors=[color], labels=[name]), static=True)
+
+
+def encode(cfg: Config, log: EpisodeLog) -> bytes:
+    """The .rrd bytes of one episode, footer included (the stream is disconnected first)."""
+    meta = log.meta
+    rec = rr.RecordingStream(APP_ID, recording_id=f"{meta['controller']}-{meta['seed']}-{meta['index']}")
+    # A file sink, so that disconnecting writes the footer (with its chunk manifest) into the bytes.
+    with tempfile.TemporaryDirectory(prefix="bmpc-") as folder:
+        path = Path(folder) / "episode.rrd"
+        rec.save(path)
+        _send(rec, cfg, log)
+        rec.flush()
+        rec.disconnect()
+        return path.read_bytes()
+
+
+def _send(rec: rr.RecordingStream, cfg: Config, log: EpisodeLog) -> None:
+    meta = log.meta
+    rec.log(EPISODE, rr.AnyValues(**meta), static=True)
+    _scene(rec, cfg)
+    t = np.asarray(log.t)
+    half_b = cfg.pedestrian.body_size / 2
+    tr, est = log.truth, log.estimate
+    rec.send_columns(PED_TRUE, _time(t), rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
+    rec.send_columns(PED_EST, _time(t), rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
+    centers = np.stack([tr["x"], tr["y"]], axis=1)
+    rec.send_columns(PED_TRUE_BOX, _time(t), rr.Boxes2D.columns(centers=centers, half_sizes=np.full((len(t), 2), half_b)))
+    rec.send_columns(PED_EST_POINT, _time(t), rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
+    boxes = np.concatenate(log.boxes) if log.boxes else np.zeros((0, 4))
+    columns = rr.Boxes2D.columns(
+        centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
+        half_sizes=np.stack([(boxes[:, 1] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 2]) / 2], axis=1),
+    )
+    rec.send_columns(PREDICTION, _time(t), columns.partition([len(b) for b in log.boxes]))
+    veh = cfg.vehicle
+    for av_id, track in log.avs.items():
+        if not track.t:
+            continue
+        ta, xs = np.asarray(track.t), np.asarray(track.x)
+        n = len(ta)
+        c = np.repeat(np.stack([xs, np.full(n, cfg.road.lane_center_y)], axis=1), 2, axis=0)
+        h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
+        rec.send_columns(f"{AV_BOX}/{av_id}", _time(ta), rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
+        values = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
+        rec.send_columns(
+            f"{AVS}/{av_id}",
+            _time(ta),
+            rr.AnyValues.columns(
+                **values, spawn_t=np.full(n, track.spawn_t), arrival_t=np.full(n, np.nan if track.arrival_t is None else track.arrival_t)
+            ),
+        )
+        for name, series in (("speed", values["v"]), ("accel", values["a"]), ("solve_time_ms", values["solve_time_s"] * 1e3)):
+            rec.send_columns(f"{PLOTS}/{name}/{av_id}", _time(ta), rr.Scalars.columns(scalars=series))
+    for kind in EVENT_KINDS:
+        evs = [e for e in log.events if e["kind"] == kind]
+        if not evs:
+            continue
+        te = [e["t"] for e in evs]
+        rec.send_columns(f"{EVENTS}/{kind}", _time(te), rr.TextLog.columns(text=[e["text"] for e in evs]))
+        extra = {"av": np.array([e["av"] for e in evs]), "value": np.array([e["value"] for e in evs], dtype=float)}
+        if kind == "decision":
+            extra["accepted"] = np.array([e["accepted"] for e in evs])
+        rec.send_columns(f"{EVENTS}/{kind}", _time(te), rr.AnyValues.columns(**extra))
+
+
+# -- reading -------------------------------------------------------------------------------------
+
+
+@dataclass
+class Recording:
+    """One episode read back: its metadata and per-entity frames (one row per logged time)."""
+
+    path: Path
+    meta: dict
+    pedestrian: pd.DataFrame  # t, x, y, vx, vy, state, est_x, ..., p_cross, gap_p
+    avs: pd.DataFrame  # av, t, x, v, a, jerk, status, state, sides, cost, solve_time_s, iterations, spawn_t, arrival_t
+    events: pd.DataFrame  # t, kind, av, value, accepted
+
+
+def _column(batch: pa.RecordBatch, name: str) -> np.ndarray:
+    col = batch.column(name)
+    if pa.types.is_duration(col.type):
+        return col.cast(pa.int64()).to_numpy(zero_copy_only=False) / 1e9
+    if pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
+        return pc.list_flatten(col).to_numpy(zero_copy_only=False)
+    return col.to_numpy(zero_copy_only=False)
+
+
+def _frame(batch: pa.RecordBatch) -> pd.DataFrame:
+    names = [n for n in batch.schema.names if not n.startswith("rerun.")]
+    out = {}
+    for n in names:
+        key = "t" if n == TIMELINE else n.split(":")[-1]
+        out[key] = _column(batch, n)
+    return pd.DataFrame(out)
+
+
+def read(path: Path) -> Recording:
+    """Read one recording written by ``encode``; a truncated or foreign file is an InputError."""
+    from rerun.chunk import RrdReader
+
+    path = Path(path)
+    try:
+        chunks = list(RrdReader(path).store().stream().to_chunks())
+    except Exception as exc:  # rerun raises several types for unreadable files
+        raise InputError(f"{path}: not a readable Rerun recording ({type(exc).__name__})") from None
+    parts: dict[str, list[pd.DataFrame]] = {PED_TRUE: [], PED_EST: [], AVS: [], EVENTS: []}
+    meta: dict | None = None
+    for ch in chunks:
+        entity = ch.entity_path.lstrip("/")
+        head = entity.split("/")[0]
+        if entity == EPISODE:
+            row = _frame(ch.to_record_batch()).iloc[0]
+            meta = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+        elif entity in (PED_TRUE, PED_EST):
+            parts[entity].append(_frame(ch.to_record_batch()))
+        elif head == AVS:
+            frame = _frame(ch.to_record_batch()).rename(columns={AV_STATE_FIELD: "state"})
+            frame.insert(0, "av", int(entity.split("/")[1]))
+            parts[AVS].append(frame)
+        elif head == EVENTS:
+            batch = ch.to_record_batch()
+            if "value" in batch.schema.names:  # the AnyValues half; the TextLog half is for the viewer
+                frame = _frame(batch)
+                frame.insert(0, "kind", entity.split("/")[1])
+                parts[EVENTS].append(frame)
+    if meta is None or "config_hash" not in meta:
+        raise InputError(f"{path}: not a bmpc recording (no '{EPISODE}' entity)")
+    if not parts[PED_TRUE] or not parts[PED_EST]:
+        raise InputError(f"{path}: recording has no pedestrian data (truncated?)")
+    true = pd.concat(parts[PED_TRUE], ignore_index=True)
+    est = pd.concat(parts[PED_EST], ignore_index=True).add_prefix("est_").rename(columns={"est_t": "t"})
+    ped = true.merge(est, on="t", how="outer").sort_values("t", ignore_index=True)
+    avs = pd.concat(parts[AVS], ignore_index=True).sort_values(["av", "t"], ignore_index=True) if parts[AVS] else pd.DataFrame()
+    events = pd.concat(parts[EVENTS], ignore_index=True) if parts[EVENTS] else pd.DataFrame(columns=["kind", "t", "av", "value"])
+    return Recording(path, meta, ped, avs, events)

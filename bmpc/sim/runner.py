@@ -1,0 +1,247 @@
+"""Many episodes in parallel on Dask, one recording per episode, streamed to disk.
+
+Tasks are (controller, index) pairs; both controllers run the same episodes (same seed and index,
+so the same traffic and pedestrian: common random numbers). Each worker process keeps one ``BMPC``
+(its cvxpy problem compiled once) and one loaded gap model, and returns each finished recording's
+bytes to the client, which writes it atomically, so a remote cluster needs no shared disk. A
+worker that dies mid-episode is replaced by its nanny and the scheduler reruns its episode.
+
+Layout of a run folder ``DIR``:
+``DIR/manifest.json`` (config, its hash, seed, n, controllers, package versions, git revision) and
+``DIR/recordings/<controller>/ped-<index:06d>.rrd``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+from bmpc.config import Config, config_hash, from_dict, to_dict
+from bmpc.errors import InputError
+from bmpc.io import write_bytes_atomic
+from bmpc.sim.episode import CONTROLLERS
+
+MANIFEST = "manifest.json"
+RECORDINGS = "recordings"
+
+
+def recording_path(run_dir: Path, controller: str, index: int) -> Path:
+    return Path(run_dir) / RECORDINGS / controller / f"ped-{index:06d}.rrd"
+
+
+# -- on the workers ------------------------------------------------------------------------------
+
+_WORKER_STATE: dict[tuple[str, str], tuple] = {}
+
+
+def _worker_state(cfg_data: dict, model_bytes: bytes):
+    from bmpc.control import BMPC
+    from bmpc.pedestrian.gap_model import load_model_bytes
+
+    cfg = from_dict(cfg_data)
+    key = (config_hash(cfg), hashlib.sha256(model_bytes).hexdigest())
+    if key not in _WORKER_STATE:
+        _WORKER_STATE.clear()
+        _WORKER_STATE[key] = (cfg, load_model_bytes(model_bytes), BMPC(cfg))
+    return _WORKER_STATE[key]
+
+
+def run_task(cfg_data: dict, model_bytes: bytes, controller: str, seed: int, index: int) -> dict:
+    """One episode on a worker: its recording's bytes and a few numbers for the progress bar."""
+    from bmpc import record
+    from bmpc.sim.episode import run_episode
+
+    cfg, model, bmpc = _worker_state(cfg_data, model_bytes)
+    log = run_episode(cfg, model, controller, seed, index, bmpc)
+    t0 = time.perf_counter()
+    data = record.encode(cfg, log)
+    return {
+        "controller": controller,
+        "index": index,
+        "rrd": data,
+        "collisions": sum(e["kind"] == "collision" for e in log.events),
+        "episode_s": log.wall_time_s,
+        "record_s": time.perf_counter() - t0,
+        "steps": log.control_steps,
+    }
+
+
+# -- on the client -------------------------------------------------------------------------------
+
+
+@dataclass
+class RunStats:
+    done: int = 0
+    skipped: int = 0
+    collisions: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CONTROLLERS, 0))
+    episode_s: float = 0.0
+    record_s: float = 0.0
+    steps: int = 0
+    wall_s: float = 0.0
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for name in ("bmpc", "numpy", "cvxpy", "clarabel", "scikit-learn", "filterpy", "rerun-sdk", "dask", "distributed", "pandas"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            out[name] = metadata.version(name)
+    return out
+
+
+def _git_revision() -> str:
+    try:
+        root = Path(__file__).resolve().parents[2]
+        proc = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        return proc.stdout.strip() if proc.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def read_manifest(run_dir: Path) -> dict:
+    path = Path(run_dir) / MANIFEST
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{path}: no manifest (not a bmpc run folder?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InputError(f"{path}: not valid JSON") from None
+
+
+def check_run_dir(run_dir: Path, cfg: Config, resume: bool) -> None:
+    """Refuse a folder that holds recordings unless resuming with the same configuration."""
+    run_dir = Path(run_dir)
+    has_recordings = any((run_dir / RECORDINGS).rglob("*.rrd")) if (run_dir / RECORDINGS).is_dir() else False
+    if has_recordings and not resume:
+        raise InputError(f"--out {run_dir}: already holds recordings; pass --resume to finish that run or choose another folder")
+    if resume and (run_dir / MANIFEST).exists():
+        manifest = read_manifest(run_dir)
+        if manifest.get("config_hash") != config_hash(cfg):
+            raise InputError(f"--resume: {run_dir} was run with config {manifest.get('config_hash')}, this config is {config_hash(cfg)}")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InputError(f"--out {run_dir}: exists and is not a folder")
+    missing = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
+    try:  # create it to see that we can, and take back what we created
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".bmpc-write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(f"--out {run_dir}: not writable ({exc.strerror})") from None
+    finally:
+        for p in missing:
+            with contextlib.suppress(OSError):
+                p.rmdir()
+
+
+@contextlib.contextmanager
+def dask_client(workers: int, scheduler: str | None) -> Iterator:
+    """An embedded LocalCluster with ``workers`` processes, or a client of an existing scheduler."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="5s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"--scheduler {scheduler}: no Dask scheduler answers ({type(exc).__name__})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def validate_run(
+    cfg: Config, model_path: Path, run_dir: Path, n: int, controllers, workers: int, resume: bool, scheduler: str | None = None
+) -> bytes:
+    """Check every input before anything is written; returns the model file's bytes."""
+    from bmpc.pedestrian.gap_model import load_model
+
+    if n < 1:
+        raise InputError(f"--n must be at least 1, got {n}")
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad:
+        raise InputError(f"--controller: unknown controller {bad[0]!r} (choose bmpc, baseline or both)")
+    load_model(model_path)  # a clear error for a missing or foreign model
+    check_run_dir(Path(run_dir), cfg, resume)
+    if scheduler is not None:
+        with dask_client(workers, scheduler):
+            pass
+    return Path(model_path).read_bytes()
+
+
+def simulate(
+    cfg: Config,
+    model_path: Path,
+    run_dir: Path,
+    n: int,
+    seed: int,
+    controllers: tuple[str, ...] = CONTROLLERS,
+    workers: int = 2,
+    scheduler: str | None = None,
+    resume: bool = False,
+    on_result: Callable[[dict, RunStats, int], None] | None = None,
+) -> RunStats:
+    """Run ``n`` episodes per controller into ``run_dir``; see the module docstring."""
+    from distributed import as_completed
+
+    model_bytes = validate_run(cfg, model_path, run_dir, n, controllers, workers, resume)  # scheduler: checked on connect
+    run_dir = Path(run_dir)
+    stats = RunStats()
+    t0 = time.perf_counter()
+    with dask_client(workers, scheduler) as client:
+        todo = [(c, i) for i in range(n) for c in controllers if not recording_path(run_dir, c, i).exists()]
+        stats.skipped = n * len(controllers) - len(todo)
+        manifest = {
+            "config": to_dict(cfg),
+            "config_hash": config_hash(cfg),
+            "seed": seed,
+            "n": n,
+            "controllers": list(controllers),
+            "model": str(model_path),
+            "model_sha256": hashlib.sha256(model_bytes).hexdigest(),
+            "versions": _versions(),
+            "git_revision": _git_revision(),
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        }
+        if resume and (run_dir / MANIFEST).exists():
+            manifest["created"] = read_manifest(run_dir).get("created", manifest["created"])
+        write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
+        cfg_data = to_dict(cfg)
+        model_future = client.scatter(model_bytes, broadcast=True)
+        futures = [client.submit(run_task, cfg_data, model_future, c, seed, i, key=f"episode-{c}-{seed}-{i}", pure=False) for c, i in todo]
+        try:
+            for fut in as_completed(futures):
+                res = fut.result()
+                write_bytes_atomic(recording_path(run_dir, res["controller"], res["index"]), res.pop("rrd"))
+                fut.release()
+                stats.done += 1
+                stats.collisions[res["controller"]] += res["collisions"]
+                stats.episode_s += res["episode_s"]
+                stats.record_s += res["record_s"]
+                stats.steps += res["steps"]
+                if on_result is not None:
+                    on_result(res, stats, len(todo))
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+    stats.wall_s = time.perf_counter() - t0
+    return stats
