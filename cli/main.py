@@ -199,6 +199,39 @@ def simulate_cmd(
     )
 
 
+@app.command("bench")
+def bench_cmd(
+    model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
+    n: Annotated[int, typer.Option("--n", min=1, help="Episodes of the scenario set (simulate --seed 0 --n N).")] = 20,
+    mi_samples: Annotated[int, typer.Option(min=0, help="Steps per class solved in mixed-integer mode.")] = 20,
+    out_file: Annotated[Path, typer.Option("--out", help="JSON file for the figures.")] = Path("runs/bench.json"),
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Time the predictor, B-MPC (side-fixed, mixed-integer), the baseline and the Clarabel floor per control step."""
+    from bmpc.bench import CLASSES, run_bench
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.gap_model import load_model
+
+    cfg = _config(config, set_)
+    gap_model = load_model(model)
+    with out.status("benchmarking...") as status:
+        result = run_bench(cfg, gap_model, n=n, mi_samples=mi_samples, progress=lambda what, i, k: status.update(f"{what} {i}/{k}"))
+    rows = []
+    for block, per in result["blocks"].items():
+        for cls, st in per.items():
+            if st.get("n"):
+                rows.append([block, cls, st["n"], st["median_ms"], st["p95_ms"], st["p99_ms"], st.get("qps_per_step", "")])
+    print_table(f"Per control step [ms], {result['scenario']['source']}", ["block", "class", "n", "median", "p95", "p99", "QPs/step"], rows)
+    ratio = ", ".join(f"{c} {result['ratio_to_floor'][c]:.2f}x" for c in CLASSES if c in result["ratio_to_floor"])
+    out.print(f"side-fixed / Clarabel floor (median, equal QP count): {ratio}")
+    for name, t in result["targets"].items():
+        value = "n/a" if t["value"] is None else f"{t['value']:.3g}"
+        out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {value}")
+    write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
+    out.print(f"wrote {out_file}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
     command = typer.main.get_command(app)

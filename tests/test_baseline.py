@@ -43,3 +43,18 @@ def test_ignores_a_pedestrian_walking_along_the_sidewalk(cfg):
     plan = BaselineFSM(cfg).plan(EgoState(30.0, 16.0, 0.0), pedestrians=[(0.0, cfg.road.sidewalk_y, 1.3, 0.0)])
     assert plan.state == "maintain" and abs(plan.accel) < 1e-9
     assert np.isnan(plan.cost)
+
+
+def test_follows_a_slower_leader_without_closing_in(cfg):
+    """The AV behind a slow AV keeps its spacing (car following), whatever the pedestrian does."""
+    ctrl, ego = BaselineFSM(cfg), EgoState(60.0, 15.0, 0.0)
+    lead_x, lead_v = 30.0, 8.0
+    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
+    gaps = []
+    for _ in range(150):
+        plan = ctrl.plan(ego, leader=lead_x - lead_v * ts)
+        ego = EgoState(ego.x - cfg.dt * ego.v, ego.v + cfg.dt * plan.accel, plan.accel)
+        lead_x -= cfg.dt * lead_v
+        gaps.append(ego.x - lead_x)
+    assert min(gaps) > cfg.vehicle.length + cfg.vehicle.standstill_gap
+    assert abs(ego.v - lead_v) < 0.5  # settled behind it

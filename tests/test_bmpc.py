@@ -62,21 +62,24 @@ def test_free_road_keeps_the_speed_limit(cfg):
 
 
 def test_fast_path_equals_problem_solve(cfg, ctrl):
+    """Every compiled variant of the fast path agrees with Problem.solve on the full problem."""
+    from bmpc.control.collision import side_bounds
+
     ref = CvxpyQP(Model(cfg))
     rng = np.random.default_rng(11)
-    for _ in range(25):
+    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
+    for i in range(24):
         ego, rect = random_scenario(cfg, rng)
-        wins = windows(cfg, [rect])
+        wins = windows(cfg, [rect]) if i % 3 else []
+        leader = ego.x - 25.0 - 10.0 * ts if i % 2 else None
         for side in ("yield", "pass"):
-            from bmpc.control.collision import side_bounds
-
             lo, hi = side_bounds(cfg, [rect], wins, (side,) * len(wins), cfg.mpc.inactive_bound)
-            qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), False)
-            a, b = ctrl._fast.solve(qp), ref.solve(qp)
+            qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(leader), bool(i % 4 == 0))
+            a, b = ctrl.solve_qp(qp), ref.solve(qp)
             assert a.feasible == b.feasible
             if a.feasible:
                 assert abs(a.cost - b.cost) <= 1e-6 * max(1.0, abs(b.cost))
-                np.testing.assert_allclose(a.a, b.a, atol=1e-4)
+                np.testing.assert_allclose(a.a, b.a, atol=1e-3)  # flat directions near a bound
 
 
 def test_side_fixed_equals_handbuilt_piqp(cfg, ctrl):
@@ -122,7 +125,7 @@ def test_pruning_never_drops_the_winner(cfg, ctrl):
             costs = []
             for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
                 lo, hi = side_bounds(cfg, obs, wins, sides, cfg.mpc.inactive_bound)
-                res = ctrl._fast.solve(ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), hard))
+                res = ctrl.solve_qp(ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), hard))
                 if res.feasible:
                     costs.append(res.cost)
             if costs:
@@ -196,7 +199,7 @@ def test_mixed_integer_agrees_with_side_fixed(cfg, ctrl):
         costs = []
         for side in ("yield", "pass"):
             lo, hi = side_bounds(cfg, [rect], wins, (side,), cfg.mpc.inactive_bound)
-            res = ctrl._fast.solve(ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), False))
+            res = ctrl.solve_qp(ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), False))
             if res.feasible:
                 costs.append(res.cost)
         two = len(costs) == 2 and abs(costs[0] - costs[1]) > 0.01 * min(costs)

@@ -40,7 +40,9 @@ class BMPC:
         self.config = config if config is not None else Config()
         self.mode = mode
         self.model = Model(self.config)
-        self._fast = FastQP(self.model)
+        # The QP compiled four times: with and without the position bounds and the car-following
+        # rows; ``solve_qp`` picks the smallest one that holds every bound that is set.
+        self._fast = {(p, f): FastQP(Model(self.config, p, f)) for p in (False, True) for f in (False, True)}
 
     # -- helpers --------------------------------------------------------------------------------
     def target(self, x0: float) -> float:
@@ -58,6 +60,12 @@ class BMPC:
 
     def qp_input(self, ego: EgoState, lo: np.ndarray, hi: np.ndarray, lead: np.ndarray, hard: bool) -> QPInput:
         return QPInput(ego.x, ego.v, ego.a, self.target(ego.x), lo, hi, lead, hard)
+
+    def solve_qp(self, qp: QPInput) -> QPResult:
+        """Solve one side-fixed QP on the fast path."""
+        big = self.config.mpc.inactive_bound
+        positions = bool((qp.lo > -big).any() or (qp.hi < big).any())
+        return self._fast[(positions, bool((qp.lead > -big).any()))].solve(qp)
 
     def _fallback(self, ego: EgoState, n_obs: int, reason: str, t0: float, iterations: int, qps: int) -> Plan:
         cfg = self.config
@@ -115,6 +123,9 @@ class BMPC:
 
     def _side_fixed(self, ego, obs, wins: list[Window], lead_lo, hard: bool):
         cfg, big = self.config, self.config.mpc.inactive_bound
+        if not wins:  # nothing to decide: one QP
+            res = self.solve_qp(self.qp_input(ego, np.full(cfg.horizon_steps, -big), np.full(cfg.horizon_steps, big), lead_lo, hard))
+            return (res if res.feasible else None), (), res.iterations, 1
         far, near = reachable(cfg, ego.x, ego.v, hard)
         best: QPResult | None = None
         best_sides: tuple[str, ...] = ()
@@ -123,7 +134,7 @@ class BMPC:
             lo, hi = side_bounds(cfg, obs, wins, sides, big)
             if (lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any():
                 continue  # provably infeasible: no plan within the limits reaches these bounds
-            res = self._fast.solve(self.qp_input(ego, lo, hi, lead_lo, hard))
+            res = self.solve_qp(self.qp_input(ego, lo, hi, lead_lo, hard))
             iterations += res.iterations
             qps += 1
             if res.feasible and (best is None or res.cost < best.cost):

@@ -65,11 +65,9 @@ def reachable(cfg: Config, x0: float, v0: float, hard: bool) -> tuple[np.ndarray
     veh, n, dt = cfg.vehicle, cfg.horizon_steps, cfg.dt
     a_min = veh.a_min_hard if hard else veh.a_min_comf
     a_max = veh.a_max_hard if hard else veh.a_max_comf
+    steps = np.arange(n)
     out = []
-    for a in (a_max, a_min):
-        v = np.empty(n + 1)
-        v[0] = v0
-        for k in range(n):
-            v[k + 1] = min(max(v[k] + dt * a, veh.v_min), veh.v_max)
-        out.append(x0 - dt * np.cumsum(v[:-1]))
+    for a in (a_max, a_min):  # constant acceleration until a speed bound, then that bound
+        v = np.clip(v0 + dt * a * steps, veh.v_min, veh.v_max)
+        out.append(x0 - dt * np.cumsum(v))
     return out[0], out[1]

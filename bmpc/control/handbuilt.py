@@ -125,25 +125,34 @@ def solve_piqp(hb: HandBuiltQP, qp: QPInput) -> tuple[bool, float, np.ndarray]:
 
 
 class ClarabelFloor:
-    """The hand-built QP through the Clarabel Python API; only q and b change between solves."""
+    """The hand-built QP through the Clarabel Python API; only q and b change between solves.
+
+    Like ``BMPC.solve_qp``, it keeps four solvers, without the rows of bounds that are not set."""
 
     def __init__(self, hb: HandBuiltQP) -> None:
         self.hb = hb
-        m_eq, m = hb.n_eq, hb.m
-        ineq = hb.A[m_eq:]
-        self._A = sp.vstack([hb.A[:m_eq], ineq, -ineq]).tocsc()
-        self._cones = [clarabel.ZeroConeT(m_eq), clarabel.NonnegativeConeT(2 * (m - m_eq))]
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         settings.presolve_enable = False
-        zero = np.zeros(hb.nz)
-        self._solver = clarabel.DefaultSolver(sp.triu(hb.P).tocsc(), zero, self._A, np.zeros(self._A.shape[0]), self._cones, settings)
+        self._variants = {}
+        for positions in (False, True):
+            for leader in (False, True):
+                rows = np.r_[np.arange(hb.n_eq, hb.r_x), np.arange(hb.r_x, hb.r_lead)[: hb.n if positions else 0]]
+                if leader:
+                    rows = np.r_[rows, np.arange(hb.r_lead, hb.m)]
+                ineq = hb.A[rows]
+                A = sp.vstack([hb.A[: hb.n_eq], ineq, -ineq]).tocsc()
+                cones = [clarabel.ZeroConeT(hb.n_eq), clarabel.NonnegativeConeT(2 * len(rows))]
+                solver = clarabel.DefaultSolver(sp.triu(hb.P).tocsc(), np.zeros(hb.nz), A, np.zeros(A.shape[0]), cones, settings)
+                self._variants[(positions, leader)] = (rows, solver)
 
     def solve(self, qp: QPInput) -> tuple[bool, float, int]:
+        big = self.hb.cfg.mpc.inactive_bound
+        positions = bool((qp.lo > -big).any() or (qp.hi < big).any())
+        rows, solver = self._variants[(positions, bool((qp.lead > -big).any()))]
         q, lo, hi, c = self.hb.vectors(qp)
         m_eq = self.hb.n_eq
-        b = np.concatenate([lo[:m_eq], hi[m_eq:], -lo[m_eq:]])
-        self._solver.update(q=q, b=b)
-        sol = self._solver.solve()
+        solver.update(q=q, b=np.concatenate([lo[:m_eq], hi[rows], -lo[rows]]))
+        sol = solver.solve()
         ok = sol.status in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
         return ok, float(sol.obj_val) + c if ok else float("inf"), int(sol.iterations)

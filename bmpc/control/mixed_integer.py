@@ -24,15 +24,17 @@ BIG_M = 1000.0  # [m] far more than any distance within one horizon
 
 @contextlib.contextmanager
 def _quiet():
-    """Silence C-level stdout (SCIP prints a banner even when asked not to)."""
-    fd = os.dup(1)
+    """Silence C-level stdout and stderr (SCIP prints notes even when asked not to)."""
+    saved = [os.dup(1), os.dup(2)]
     try:
         with open(os.devnull, "w") as null:
             os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
             yield
     finally:
-        os.dup2(fd, 1)
-        os.close(fd)
+        for fd, target in zip(saved, (1, 2), strict=True):
+            os.dup2(fd, target)
+            os.close(fd)
 
 
 def solve_mixed_integer(ctrl, ego, obs: list[np.ndarray], lead_lo: np.ndarray, hard: bool):

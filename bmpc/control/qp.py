@@ -65,8 +65,11 @@ class QPResult:
 class Model:
     """The cvxpy problem: variables, parameters, constraints and cost. Built once per controller."""
 
-    def __init__(self, cfg: Config) -> None:
+    def __init__(self, cfg: Config, positions: bool = True, leader: bool = True) -> None:
+        """``positions=False`` / ``leader=False`` leave out the position bounds / the car-following
+        rows: the same problem for steps where they cannot bind, a quarter smaller and faster."""
         self.cfg = cfg
+        self.positions, self.leader = positions, leader
         n, dt, veh, w = cfg.horizon_steps, cfg.dt, cfg.vehicle, cfg.mpc
         self.x = cp.Variable(n + 1, name="x")
         self.v = cp.Variable(n + 1, name="v")
@@ -95,10 +98,11 @@ class Model:
             a <= self.p_a_max,
             du >= self.p_du_min,
             du <= self.p_du_max,
-            x[1:] >= self.p_lo,
-            x[1:] <= self.p_hi,
-            x[1:] - veh.headway_s * v[1:] >= self.p_lead,
         ]
+        if positions:
+            self.constraints += [x[1:] >= self.p_lo, x[1:] <= self.p_hi]
+        if leader:
+            self.constraints.append(x[1:] - veh.headway_s * v[1:] >= self.p_lead)
         # Eq. (3), each square expanded so that cvxpy sees quadratic forms of whole variables (no
         # auxiliary variables: half the QP's size). The terms constant in the decision variables
         # (w_t (r/s_x)^2, w_j (a_prev/s_du)^2, w_s N (v_ref/s_v)^2) are added by ``constant``.

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -85,7 +86,17 @@ def _footprints_overlap(cfg: Config, av_x: float, ped_x: float, ped_y: float) ->
     return abs(av_x - ped_x) <= veh.length / 2 + half_b and abs(ped_y - y0) <= veh.width / 2 + half_b
 
 
-def run_episode(cfg: Config, model: GapModel, controller: str, seed: int, index: int, bmpc: BMPC | None = None) -> EpisodeLog:
+class Probe(Protocol):
+    """Sees every predictor call and every control step (``bmpc bench`` replays them)."""
+
+    def predicted(self, seconds: float, gap_started: bool) -> None: ...
+
+    def planned(self, ego: EgoState, obstacles: list[np.ndarray], leader: np.ndarray | None, pedestrians: list, plan: Plan) -> None: ...
+
+
+def run_episode(
+    cfg: Config, model: GapModel, controller: str, seed: int, index: int, bmpc: BMPC | None = None, probe: Probe | None = None
+) -> EpisodeLog:
     """Simulate episode ``index`` of run ``seed`` with ``controller`` ("bmpc" or "baseline")."""
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
@@ -131,7 +142,10 @@ def run_episode(cfg: Config, model: GapModel, controller: str, seed: int, index:
         xs = np.array([s[0] for s in avs.values()])
         vs = np.array([s[1] for s in avs.values()])
         z = np.array([ped.x, ped.y]) + rng.measurement.normal(0.0, cfg.predictor.measurement_sd, size=2)
+        t_pred = time.perf_counter()
         pred = predictor.update(t, z, ids, xs, vs)
+        if probe is not None:
+            probe.predicted(time.perf_counter() - t_pred, pred.gap_started)
         obstacles = _Obstacles(cfg, pred)
         _log_pedestrian(log, t, ped, pred, obstacles)
         if pred.gap_started:
@@ -150,6 +164,8 @@ def run_episode(cfg: Config, model: GapModel, controller: str, seed: int, index:
                     )
             else:
                 plan = fsms[av_id].plan(ego, (), leader, obstacles.pedestrians)
+            if probe is not None:
+                probe.planned(ego, obstacles.rects, leader, obstacles.pedestrians, plan)
             if plan.status == "fallback":
                 log.events.append({"t": t, "kind": "fallback", "av": av_id, "value": ego.v, "text": plan.reason})
             _log_av(log.avs[av_id], t, ego, plan, dt)

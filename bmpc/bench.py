@@ -1,0 +1,153 @@
+"""``bmpc bench``: time per control step of every block, on steps replayed from a simulation.
+
+The scenario set is the control steps of ``bmpc simulate --seed 0 --n 20`` (B-MPC, side-fixed),
+run in this process. Each step is classed by what the B-MPC plan needed: ``free`` (no obstacle
+row active), ``active`` (at least one active, solved within the comfortable limits) or ``hard``
+(escalated to the hard bounds, or fallback). Then, on the same steps:
+
+- ``predictor``: the hybrid predictor's ``update`` (all calls; ``gap_start`` the calls where a gap
+  starts and the gap model is evaluated);
+- ``bmpc_side_fixed``: ``BMPC.plan`` end to end, from EgoState to Plan, every combination;
+- ``clarabel_floor``: the same QPs (the same number per step, same bounds) built by hand as
+  matrices once and solved through the Clarabel Python API, updating q and b in place;
+- ``bmpc_mixed_integer``: ``BMPC(mode="mixed-integer")`` on a seeded sample per class;
+- ``baseline``: ``BaselineFSM.plan`` with the pedestrian estimates.
+
+JSON (``--out``, default ``runs/bench.json``): ``{"scenario": {...}, "blocks": {block: {class:
+{"n", "median_ms", "p95_ms", "p99_ms", "qps_per_step"}}}, "ratio_to_floor": {class: median
+side-fixed / median floor}, "targets": {name: {"value", "limit", "met"}}}``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bmpc.config import Config
+from bmpc.control import BMPC, BaselineFSM, EgoState, Plan
+from bmpc.control.collision import reachable, side_bounds, windows
+from bmpc.control.handbuilt import ClarabelFloor, HandBuiltQP
+from bmpc.pedestrian.gap_model import GapModel
+from bmpc.sim.episode import run_episode
+
+CLASSES = ("free", "active", "hard")
+
+
+@dataclass
+class Step:
+    ego: EgoState
+    obstacles: list[np.ndarray]
+    leader: np.ndarray | None
+    pedestrians: list
+    cls: str
+
+
+@dataclass
+class Capture:
+    steps: list[Step] = field(default_factory=list)
+    predict_s: list[float] = field(default_factory=list)
+    gap_start: list[bool] = field(default_factory=list)
+
+    def predicted(self, seconds: float, gap_started: bool) -> None:
+        self.predict_s.append(seconds)
+        self.gap_start.append(gap_started)
+
+    def planned(self, ego, obstacles, leader, pedestrians, plan: Plan) -> None:
+        cls = "hard" if plan.status in ("optimal-hard", "fallback") else ("free" if plan.state == "free" else "active")
+        self.steps.append(Step(ego, list(obstacles), None if leader is None else np.array(leader), list(pedestrians), cls))
+
+
+def _stats(seconds: list[float], qps: list[int] | None = None) -> dict:
+    if not seconds:
+        return {"n": 0}
+    ms = np.asarray(seconds) * 1e3
+    out = {"n": len(ms), "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)), "p99_ms": float(np.percentile(ms, 99))}
+    if qps is not None:
+        out["qps_per_step"] = float(np.mean(qps))
+    return out
+
+
+def _floor_qps(ctrl: BMPC, step: Step):
+    """The QPs side-fixed solves for this step (same pruning, same escalation)."""
+    cfg = ctrl.config
+    wins = windows(cfg, step.obstacles)
+    lead = ctrl.lead_bounds(step.leader)
+    for hard in (False, True):
+        far, near = reachable(cfg, step.ego.x, step.ego.v, hard)
+        batch = []
+        for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
+            lo, hi = side_bounds(cfg, step.obstacles, wins, sides, cfg.mpc.inactive_bound)
+            if (lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any():
+                continue
+            batch.append(ctrl.qp_input(step.ego, lo, hi, lead, hard))
+        yield batch
+        if step.cls != "hard":
+            return
+
+
+def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_samples: int = 30, progress=None) -> dict:
+    ctrl = BMPC(cfg)
+    capture = Capture()
+    for i in range(n):
+        run_episode(cfg, model, "bmpc", seed, i, ctrl, probe=capture)
+        if progress:
+            progress("simulating", i + 1, n)
+    by_class = {c: [s for s in capture.steps if s.cls == c] for c in CLASSES}
+    blocks: dict[str, dict] = {"predictor": {}, "bmpc_side_fixed": {}, "clarabel_floor": {}, "bmpc_mixed_integer": {}, "baseline": {}}
+    gs = np.asarray(capture.gap_start)
+    ps = np.asarray(capture.predict_s)
+    blocks["predictor"] = {"all": _stats(list(ps)), "gap_start": _stats(list(ps[gs]))}
+    floor = ClarabelFloor(HandBuiltQP(cfg))
+    mi = BMPC(cfg, mode="mixed-integer")
+    rng = np.random.default_rng(seed)
+    for c, steps in by_class.items():
+        sf_t, sf_q, fl_t, fl_q, bl_t = [], [], [], [], []
+        for step in steps:
+            plan = ctrl.plan(step.ego, step.obstacles, step.leader)
+            sf_t.append(plan.solve_time_s)
+            sf_q.append(plan.qps)
+            t0, count = time.perf_counter(), 0
+            for batch in _floor_qps(ctrl, step):
+                for qp in batch:
+                    floor.solve(qp)
+                    count += 1
+            fl_t.append(time.perf_counter() - t0)
+            fl_q.append(count)
+            bl = BaselineFSM(cfg)
+            bl_t.append(bl.plan(step.ego, (), step.leader, step.pedestrians).solve_time_s)
+        blocks["bmpc_side_fixed"][c] = _stats(sf_t, sf_q)
+        blocks["clarabel_floor"][c] = _stats(fl_t, fl_q)
+        blocks["baseline"][c] = _stats(bl_t)
+        sample = [steps[j] for j in rng.choice(len(steps), size=min(mi_samples, len(steps)), replace=False)] if steps else []
+        mi_t = [mi.plan(s.ego, s.obstacles, s.leader).solve_time_s for s in sample]
+        blocks["bmpc_mixed_integer"][c] = _stats(mi_t)
+        if progress:
+            progress(f"replaying {c}", CLASSES.index(c) + 1, len(CLASSES))
+    ratio = {}
+    for c in CLASSES:
+        sf, fl = blocks["bmpc_side_fixed"][c], blocks["clarabel_floor"][c]
+        if sf.get("n") and fl.get("median_ms"):
+            ratio[c] = sf["median_ms"] / fl["median_ms"]
+    sf = blocks["bmpc_side_fixed"]
+    targets = {
+        "predictor median <= 0.5 ms": (blocks["predictor"]["all"].get("median_ms"), 0.5),
+        "side-fixed free median <= 1.5 ms": (sf["free"].get("median_ms"), 1.5),
+        "side-fixed active median <= 3 ms": (sf["active"].get("median_ms"), 3.0),
+    }
+    for c in CLASSES:
+        targets[f"side-fixed {c} p99 <= 6 ms"] = (sf[c].get("p99_ms"), 6.0)
+        targets[f"side-fixed {c} <= 1.5x floor"] = (ratio.get(c), 1.5)
+    return {
+        "scenario": {
+            "source": f"bmpc simulate --seed {seed} --n {n} (B-MPC steps)",
+            "steps": len(capture.steps),
+            "per_class": {c: len(v) for c, v in by_class.items()},
+        },
+        "blocks": blocks,
+        "ratio_to_floor": ratio,
+        "targets": {k: {"value": v, "limit": lim, "met": v is not None and v <= lim} for k, (v, lim) in targets.items()},
+        "paper_ms_per_solve": {"mean": 24.7, "sd": 3.1},
+    }

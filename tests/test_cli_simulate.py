@@ -1,0 +1,147 @@
+"""bmpc simulate as a user runs it: the run folder, resume, refusals, a remote cluster that loses a worker."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from bmpc import record
+from bmpc.pedestrian.gap_model import save_model
+from tests.conftest import assert_user_error, run_cli
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory, model):
+    path = tmp_path_factory.mktemp("model") / "gap_acceptance.skops"
+    save_model(model, path)
+    return path
+
+
+def _recordings(run: Path) -> list[Path]:
+    return sorted((run / "recordings").rglob("*.rrd"))
+
+
+def test_simulate_resume_and_refusals(tmp_path, model_file):
+    run = tmp_path / "run"
+    proc = run_cli("simulate", "--n", "2", "--out", str(run), "--model", str(model_file), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    names = [p.relative_to(run).as_posix() for p in _recordings(run)]
+    assert names == [f"recordings/{c}/ped-{i:06d}.rrd" for c in ("baseline", "bmpc") for i in range(2)]
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["n"] == 2 and manifest["seed"] == 0 and len(manifest["config_hash"]) == 16
+    assert {"numpy", "cvxpy", "rerun-sdk", "dask"} <= set(manifest["versions"]) and manifest["git_revision"]
+    for p in _recordings(run):
+        rec = record.read(p)
+        assert rec.meta["config_hash"] == manifest["config_hash"]
+    before = {p: p.stat().st_mtime_ns for p in _recordings(run)}
+    assert_user_error(run_cli("simulate", "--n", "2", "--out", str(run), "--model", str(model_file)), "--resume")
+    assert_user_error(
+        run_cli("simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--set", "mpc.w_speed=0.02"), "config"
+    )
+    proc = run_cli(
+        "simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--controller", "baseline", "--workers", "1"
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (run / "recordings/baseline/ped-000002.rrd").exists() and not (run / "recordings/bmpc/ped-000002.rrd").exists()
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items())  # finished episodes are not redone
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--n", "0"], ["--n"]),
+        (["--workers", "0"], ["--workers"]),
+        (["--controller", "mpc"], ["--controller"]),
+        (["--model", "MISSING"], ["MISSING", "train-ped"]),
+        (["--scheduler", "tcp://127.0.0.1:9"], ["--scheduler"]),
+        (["--set", "vehicle.v_ref=-3"], ["vehicle.v_ref"]),
+    ],
+)
+def test_bad_input_writes_nothing(tmp_path, model_file, args, words):
+    run = tmp_path / "run"
+    base = ["simulate", "--n", "1", "--out", str(run), "--model", str(model_file)]
+    proc = run_cli(*base, *args)
+    assert_user_error(proc, *words)
+    assert not run.exists()
+
+
+def test_unwritable_out(tmp_path, model_file):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert_user_error(run_cli("simulate", "--n", "1", "--out", str(blocker / "run"), "--model", str(model_file)), "--out")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_remote_cluster_survives_a_killed_worker(tmp_path, model_file):
+    """A separately started scheduler and worker; one worker process is killed mid-run."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    sched = subprocess.Popen(
+        [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    worker = subprocess.Popen(
+        [dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    run = tmp_path / "remote"
+    try:
+        time.sleep(5)
+        sim = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "bmpc.cli",
+                "simulate",
+                "--n",
+                "6",
+                "--controller",
+                "bmpc",
+                "--scheduler",
+                address,
+                "--out",
+                str(run),
+                "--model",
+                str(model_file),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.time() + 120
+        while not _recordings(run) and time.time() < deadline and sim.poll() is None:
+            time.sleep(0.2)
+        assert _recordings(run), "no episode finished"
+        victims = [p for p in psutil.Process(worker.pid).children(recursive=True) if "python" in p.name().lower()]
+        assert victims
+        os.kill(victims[0].pid, signal.SIGKILL)  # a worker dies mid-episode; its nanny replaces it
+        _, err = sim.communicate(timeout=300)
+        assert sim.returncode == 0, err
+        assert len(_recordings(run)) == 6
+        for p in _recordings(run):
+            assert record.read(p).meta["controller"] == "bmpc"
+    finally:
+        for proc in (worker, sched):
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()

@@ -1,0 +1,106 @@
+"""The simulation of Section IV: episodes, recordings, reproducibility, the paper's Fig. 7."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from bmpc import record
+from bmpc.control import BMPC
+from bmpc.sim.episode import run_episode
+
+FIG7 = (7, 34)  # (seed, index): a pedestrian who waits, then accepts a 3.9 s gap
+
+
+@pytest.fixture(scope="module")
+def bmpc_ctrl(cfg):
+    return BMPC(cfg)
+
+
+@pytest.fixture(scope="module")
+def fig7(cfg, model, bmpc_ctrl):
+    return {c: run_episode(cfg, model, c, *FIG7, bmpc_ctrl if c == "bmpc" else None) for c in ("bmpc", "baseline")}
+
+
+def _interacting_av(log):
+    """The AV whose gap the pedestrian accepted: the nearest one approaching at the walk start."""
+    ws = log.meta["walk_start"]
+    best = None
+    for av, tr in log.avs.items():
+        t = np.asarray(tr.t)
+        k = np.searchsorted(t, ws)
+        if k < len(t) and tr.x[k] > 0 and (best is None or tr.x[k] < best[1]):
+            best = (av, tr.x[k])
+    return log.avs[best[0]]
+
+
+def test_fig7_bmpc_slows_before_the_walk_and_accelerates_before_the_lane_is_clear(cfg, fig7):
+    log = fig7["bmpc"]
+    ws = log.meta["walk_start"]
+    assert log.meta["intent"] and np.isfinite(ws)
+    truth_t, truth_y, state = np.asarray(log.t), np.asarray(log.truth["y"]), np.asarray(log.truth["state"])
+    assert (state[truth_t < ws] == 2).sum() >= 10  # waited at least a second
+    av = _interacting_av(log)
+    t, a = np.asarray(av.t), np.asarray(av.a)
+    first_slow = t[a < -0.5][0]
+    assert first_slow < ws
+    left_lane = truth_t[(truth_y - cfg.pedestrian.body_size / 2 > cfg.road.lane_y[1]) & (truth_t > ws)][0]
+    first_accel = t[(a > 0) & (t > first_slow)][0]
+    assert first_accel < left_lane
+    assert not [e for e in log.events if e["kind"] == "collision"]
+
+
+def test_fig7_baseline_reacts_only_once_the_pedestrian_walks(fig7):
+    log = fig7["baseline"]
+    ws = log.meta["walk_start"]
+    for tr in log.avs.values():
+        t, a = np.asarray(tr.t), np.asarray(tr.a)
+        assert (a[t <= ws] >= -0.5).all()  # no braking for the pedestrian before they walk
+    av = _interacting_av(log)
+    assert (np.asarray(av.a)[np.asarray(av.t) > ws] < -0.5).any()
+
+
+def test_common_random_numbers_and_reproducibility(cfg, model, bmpc_ctrl, fig7):
+    again = run_episode(cfg, model, "bmpc", *FIG7, bmpc_ctrl)
+    first = fig7["bmpc"]
+    assert again.t == first.t and again.truth == first.truth
+    assert [tr.a for tr in again.avs.values()] == [tr.a for tr in first.avs.values()]
+    base = fig7["baseline"]
+    assert base.meta["intent"] == first.meta["intent"] and base.meta["ped_speed"] == first.meta["ped_speed"]
+    spawn = lambda log: [(tr.spawn_t, tr.x[0]) for tr in log.avs.values()][:2]  # noqa: E731
+    assert spawn(base) == spawn(first)
+
+
+def test_recording_schema_rows_and_verify(cfg, tmp_path, fig7):
+    log = fig7["bmpc"]
+    path = tmp_path / "ped-000034.rrd"
+    path.write_bytes(record.encode(cfg, log))
+    rerun = Path(sys.executable).with_name("rerun")
+    proc = subprocess.run([str(rerun), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    rows: dict[str, int] = {}
+    for ch in RrdReader(path).store().stream().to_chunks():
+        rows[ch.entity_path.lstrip("/")] = rows.get(ch.entity_path.lstrip("/"), 0) + ch.num_rows
+    n = len(log.t)
+    for entity in (record.PED_TRUE, record.PED_EST, record.PED_TRUE_BOX, record.PED_EST_POINT, record.PREDICTION):
+        assert rows[entity] == n, entity
+    for scene in ("road", "lane", "crosswalk", "decision_zone"):
+        assert rows[f"{record.SCENE}/{scene}"] == 1
+    assert rows[record.EPISODE] == 1
+    for av, tr in log.avs.items():
+        assert rows[f"{record.AVS}/{av}"] == len(tr.t)
+        assert rows[f"{record.AV_BOX}/{av}"] == len(tr.t)
+        for plot in ("speed", "accel", "solve_time_ms"):
+            assert rows[f"{record.PLOTS}/{plot}/{av}"] == len(tr.t)
+    kinds = {e["kind"] for e in log.events}
+    assert {"gap_start", "decision", "walk_predicted"} <= kinds
+    for kind in kinds:
+        assert rows[f"{record.EVENTS}/{kind}"] == 2 * sum(e["kind"] == kind for e in log.events)  # text + values
+    back = record.read(path)
+    assert back.meta["index"] == 34 and back.meta["controller"] == "bmpc" and back.meta["intent"]
+    assert len(back.pedestrian) == n and np.allclose(back.pedestrian["x"], log.truth["x"])
+    assert len(back.avs) == sum(len(tr.t) for tr in log.avs.values())
+    assert set(back.avs.columns) >= {"av", "t", "x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations"}
