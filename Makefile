@@ -25,7 +25,8 @@ test: lint
 
 run: $(STAMP)
 	test -f data/models/gap_acceptance.skops || $(BIN)/bmpc train-ped
-	$(BIN)/bmpc eval-ped
+	$(BIN)/bmpc simulate --n $(N) --out $(RUN_DIR) --resume
+	$(BIN)/bmpc report $(RUN_DIR)
 
 check-install: $(STAMP)
 	bash .ci/check-install

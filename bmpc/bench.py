@@ -148,6 +148,6 @@ def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_sampl
         },
         "blocks": blocks,
         "ratio_to_floor": ratio,
-        "targets": {k: {"value": v, "limit": lim, "met": v is not None and v <= lim} for k, (v, lim) in targets.items()},
+        "targets": {k: {"value": v, "limit": lim, "met": None if v is None else bool(v <= lim)} for k, (v, lim) in targets.items()},
         "paper_ms_per_solve": {"mean": 24.7, "sd": 3.1},
     }

@@ -100,7 +100,7 @@ class MPC:
     scale_v: float = _f(0.5, 1e-3, 1e3, "s_v: speed scale [m/s]")
     max_side_combinations: int = _f(16, 1, 1024, "side-fixed mode refuses more combinations [-]")
     mi_gap: float = _f(1e-4, 0, 1, "mixed-integer: SCIP limits/gap [-]")
-    mi_node_limit: int = _f(5000, 1, 10**9, "mixed-integer: SCIP limits/nodes (bounds its time, not the clock) [-]")
+    mi_node_limit: int = _f(1000, 1, 10**9, "mixed-integer: SCIP limits/nodes (bounds its time, not the clock) [-]")
     inactive_bound: float = _f(1e4, 1e3, 1e7, "stand-in for an absent position bound in the QP [m]")
 
 

@@ -8,7 +8,7 @@ Timeline ``sim_time`` (seconds since the pedestrian appeared). Entities:
 
 | path | kind | content |
 |---|---|---|
-| ``episode`` | static AnyValues | seed, index, controller, config_hash, intent, accepted_gap, walk_start, n_avs, time_capped, ... |
+| ``episode`` | static AnyValues | seed, index, controller, config_hash, config (JSON), intent, accepted_gap, walk_start, n_avs, time_capped |
 | ``world/scene/{road,lane,crosswalk,decision_zone}`` | static Boxes2D | the map, for the viewer |
 | ``world/pedestrian/true`` | Boxes2D | the true body |
 | ``world/pedestrian/estimate`` | Points2D | the filtered position |
@@ -27,6 +27,7 @@ returns), not identical bytes.
 
 from __future__ import annotations
 
+import json
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +38,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import rerun as rr
 
-from bmpc.config import Config
+from bmpc.config import Config, to_dict
 from bmpc.errors import InputError
 from bmpc.sim.episode import EpisodeLog
 
@@ -100,7 +101,7 @@ def encode(cfg: Config, log: EpisodeLog) -> bytes:
 
 def _send(rec: rr.RecordingStream, cfg: Config, log: EpisodeLog) -> None:
     meta = log.meta
-    rec.log(EPISODE, rr.AnyValues(**meta), static=True)
+    rec.log(EPISODE, rr.AnyValues(**meta, config=json.dumps(to_dict(cfg), sort_keys=True)), static=True)
     _scene(rec, cfg)
     t = np.asarray(log.t)
     half_b = cfg.pedestrian.body_size / 2

@@ -226,10 +226,43 @@ def bench_cmd(
     ratio = ", ".join(f"{c} {result['ratio_to_floor'][c]:.2f}x" for c in CLASSES if c in result["ratio_to_floor"])
     out.print(f"side-fixed / Clarabel floor (median, equal QP count): {ratio}")
     for name, t in result["targets"].items():
-        value = "n/a" if t["value"] is None else f"{t['value']:.3g}"
-        out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {value}")
+        if t["met"] is None:
+            out.print(f"  n/a    {name}: no such steps in this scenario set")
+        else:
+            out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {t['value']:.3g}")
     write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
     out.print(f"wrote {out_file}")
+
+
+@app.command("report")
+def report_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="Run folder written by bmpc simulate.")],
+    config_hash: Annotated[str | None, typer.Option(help="Report only the recordings of this configuration hash.")] = None,
+) -> None:
+    """Tables III and IV, the claims of Section V and Figs. 8-9, computed from the recordings."""
+    import warnings
+
+    from rich.progress import Progress
+
+    from bmpc.analysis.report import make_report
+
+    with warnings.catch_warnings(record=True) as caught, Progress(console=out, transient=True) as progress:
+        warnings.simplefilter("always")
+        task = progress.add_task("reading recordings", total=None)
+        rep = make_report(run_dir, config_hash, lambda i, n: progress.update(task, completed=i, total=n))
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    t3 = rep.table3
+    print_table(
+        "Table III: simulation runs",
+        ["", *[str(c) for c in t3.columns]],
+        [[i, *r] for i, r in zip(t3.index, t3.values.tolist(), strict=True)],
+    )
+    t4 = rep.table4_text
+    print_table("Table IV: mean [95 % CI]", list(t4.columns), t4.values.tolist())
+    print_table("Claims of Section V", list(rep.claims.columns), rep.claims.values.tolist())
+    skipped = f", {len(rep.skipped)} skipped" if rep.skipped else ""
+    out.print(f"read {rep.n_files} recordings in {rep.read_s:.1f} s{skipped}; wrote {Path(run_dir) / 'report'}/")
 
 
 def main(argv: list[str] | None = None) -> None:

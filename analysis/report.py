@@ -1,0 +1,75 @@
+"""``bmpc report DIR``: read the recordings, compute the tables, judge the claims, draw the figures."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from bmpc.analysis import frames as frames_mod
+from bmpc.analysis.figures import fig8, fig9
+from bmpc.analysis.tables import claims, table3, table4, table4_display, to_markdown
+from bmpc.io import write_bytes_atomic
+
+RULES = """Each claim is judged by a rule fixed before looking at the numbers:
+- a comparison is *reproduced* when the paired difference B-MPC - baseline (paired by episode) has
+  the paper's sign and its 95 % bootstrap interval excludes 0, *inconclusive* when the interval
+  includes 0, *contradicted* otherwise;
+- "B-MPC has no collisions" is reproduced at 0 collisions of N episodes;
+- "baseline collides at short gaps" is reproduced when there is at least one baseline collision and
+  every one happened at an accepted gap below the median accepted gap;
+- "B-MPC slows before walking" is reproduced when the mean of (first time the interacting B-MPC
+  AV's acceleration drops below -0.5 m/s^2, within 5 s before the walk start to the end of the
+  interaction) - (walk start) is negative with an interval that excludes 0."""
+
+
+@dataclass
+class Report:
+    table3: pd.DataFrame
+    table4: pd.DataFrame
+    table4_text: pd.DataFrame
+    claims: pd.DataFrame
+    read_s: float
+    n_files: int
+    skipped: list[str]
+    config_hash: str
+
+
+def make_report(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> Report:
+    run_dir = Path(run_dir)
+    t0 = time.perf_counter()
+    run = frames_mod.load_run(run_dir, config_hash, progress)
+    read_s = time.perf_counter() - t0
+    frame = run.interactions
+    t3, t4 = table3(frame), table4(frame)
+    verdicts = claims(frame, t4)
+    t4_text = table4_display(t4)
+    out = run_dir / "report"
+    t3_csv = t3.copy()
+    t3_csv.index.name = "quantity"
+    write_bytes_atomic(out / "table3.csv", t3_csv.to_csv().encode())
+    write_bytes_atomic(out / "table3.md", (to_markdown(t3_csv) + "\n").encode())
+    write_bytes_atomic(out / "table4.csv", t4.to_csv(index=False).encode())
+    write_bytes_atomic(out / "table4.md", (to_markdown(t4_text, index=False) + "\n").encode())
+    fig8(frame, out / "fig8.png")
+    fig9(frame, out / "fig9.png")
+    write_bytes_atomic(out / "interactions.csv", frame.to_csv(index=False).encode())
+    n_files = len(frame) + len(run.skipped)
+    text = "\n\n".join(
+        [
+            f"# bmpc report: {run_dir}",
+            f"{len(frame)} recordings (config {run.config_hash}) read in {read_s:.1f} s"
+            + (f"; {len(run.skipped)} unreadable skipped: {', '.join(run.skipped)}" if run.skipped else "")
+            + ". Everything below is computed from the .rrd recordings alone.",
+            "## Definitions\n\n" + (frames_mod.__doc__ or "").split("Definitions", 1)[1].split(":", 1)[1].strip(),
+            "## Table III: simulation runs\n\n" + to_markdown(t3_csv),
+            "## Table IV: performance (mean [95 % bootstrap CI])\n\n" + to_markdown(t4_text, index=False),
+            "## Claims of Section V\n\n" + RULES + "\n\n" + to_markdown(verdicts, index=False),
+            "## Figures\n\n![Fig. 8](fig8.png)\n\n![Fig. 9](fig9.png)",
+        ]
+    )
+    write_bytes_atomic(out / "report.md", (text + "\n").encode())
+    return Report(t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash)
