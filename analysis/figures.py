@@ -7,10 +7,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
+import matplotlib.pyplot as plt
+import pandas as pd
 
-from bmpc.io import atomic_path  # noqa: E402
+from bmpc.io import atomic_path
 
 STYLE = {"bmpc": ("B-MPC", "tab:blue", "o"), "baseline": ("baseline", "tab:orange", "s")}
 

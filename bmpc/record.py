@@ -8,7 +8,7 @@ Timeline ``sim_time`` (seconds since the pedestrian appeared). Entities:
 
 | path | kind | content |
 |---|---|---|
-| ``episode`` | static AnyValues | seed, index, controller, config_hash, config (JSON), intent, accepted_gap, walk_start, n_avs, time_capped |
+| ``episode`` | static AnyValues | seed, index, controller, config_hash, config (JSON), intent, accepted_gap, walk_start, n_avs, ... |
 | ``world/scene/{road,lane,crosswalk,decision_zone}`` | static Boxes2D | the map, for the viewer |
 | ``world/pedestrian/true`` | Boxes2D | the true body |
 | ``world/pedestrian/estimate`` | Points2D | the filtered position |
