@@ -265,6 +265,22 @@ def report_cmd(
     out.print(f"read {rep.n_files} recordings in {rep.read_s:.1f} s{skipped}; wrote {Path(run_dir) / 'report'}/")
 
 
+@app.command("view")
+def view_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="Run folder written by bmpc simulate.")],
+    episode: Annotated[int, typer.Option(min=0, help="Episode (pedestrian) index to open.")] = 0,
+    controller: Annotated[str, typer.Option(help="bmpc, baseline or both.")] = "both",
+    web: Annotated[bool, typer.Option("--web", help="Serve the Rerun web viewer on 127.0.0.1 instead of the native viewer.")] = False,
+    port: Annotated[int, typer.Option(min=1, max=65535, help="Port of the web viewer (with --web).")] = 9090,
+) -> None:
+    """Open recordings in the Rerun viewer: top-down scene beside speed, acceleration and solve time."""
+    from bmpc.analysis.view import select, view
+
+    files = select(run_dir, episode, controller)
+    code = view(files, port if web else None, announce=lambda line: print(line, flush=True))
+    raise typer.Exit(code)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
     command = typer.main.get_command(app)
