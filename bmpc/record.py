@@ -1,8 +1,9 @@
 """The Rerun recording schema: every entity path and the timeline, in one place.
 
 The simulator turns an ``EpisodeLog`` into one .rrd recording (``encode``); the analysis reads the
-same names back into pandas (``read``). Everything is sent in columns (``send_columns``), once per
-entity at the end of an episode, not one call per scalar per step.
+same names back into pandas (``read``). Everything is written in columns (``Chunk.from_columns``,
+the chunk-level twin of ``send_columns``), one chunk per entity at the end of an episode, not one
+call per scalar per step.
 
 Timeline ``sim_time`` (seconds since the pedestrian appeared). Entities:
 
@@ -37,6 +38,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import rerun as rr
+from rerun.chunk import Chunk, ChunkStore
 
 from bmpc.config import Config, to_dict
 from bmpc.errors import InputError
@@ -69,7 +71,7 @@ def _box(x0: float, x1: float, y0: float, y1: float) -> tuple[list[float], list[
     return [(x0 + x1) / 2, (y0 + y1) / 2], [(x1 - x0) / 2, (y1 - y0) / 2]
 
 
-def _scene(rec: rr.RecordingStream, cfg: Config) -> None:
+def _scene(cfg: Config) -> list[Chunk]:
     road, cw = cfg.road, cfg.road.crosswalk_width / 2
     x_lo, x_hi = road.destination_x, cfg.traffic.x_spawn
     items = {
@@ -81,42 +83,51 @@ def _scene(rec: rr.RecordingStream, cfg: Config) -> None:
             [80, 160, 80, 255],
         ),
     }
-    for name, ((center, half), color) in items.items():
-        rec.log(f"{SCENE}/{name}", rr.Boxes2D(centers=[center], half_sizes=[half], colors=[color], labels=[name]), static=True)
+    return [
+        Chunk.from_columns(f"{SCENE}/{name}", [], rr.Boxes2D.columns(centers=[center], half_sizes=[half], colors=[color], labels=[name]))
+        for name, ((center, half), color) in items.items()
+    ]
 
 
 def encode(cfg: Config, log: EpisodeLog) -> bytes:
-    """The .rrd bytes of one episode, footer included (the stream is disconnected first)."""
+    """The .rrd bytes of one episode (with footer and chunk manifest).
+
+    The chunks are built directly and written by a ``ChunkStore``: a ``RecordingStream`` per
+    episode leaks about a megabyte each in rerun-sdk 0.41, which a worker running hundreds of
+    episodes cannot afford."""
     meta = log.meta
-    rec = rr.RecordingStream(APP_ID, recording_id=f"{meta['controller']}-{meta['seed']}-{meta['index']}")
-    # A file sink, so that disconnecting writes the footer (with its chunk manifest) into the bytes.
+    chunks = _chunks(cfg, log)
     with tempfile.TemporaryDirectory(prefix="bmpc-") as folder:
         path = Path(folder) / "episode.rrd"
-        rec.save(path)
-        _send(rec, cfg, log)
-        rec.flush()
-        rec.disconnect()
+        recording_id = f"{meta['controller']}-{meta['seed']}-{meta['index']}"
+        ChunkStore.from_chunks(chunks).write_rrd(path, application_id=APP_ID, recording_id=recording_id)
         return path.read_bytes()
 
 
-def _send(rec: rr.RecordingStream, cfg: Config, log: EpisodeLog) -> None:
+def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     meta = log.meta
-    rec.log(EPISODE, rr.AnyValues(**meta, config=json.dumps(to_dict(cfg), sort_keys=True)), static=True)
-    _scene(rec, cfg)
+    out: list[Chunk] = []
+
+    def send(entity: str, times, columns) -> None:
+        out.append(Chunk.from_columns(entity, _time(times), columns))
+
+    values = {k: [v] for k, v in meta.items()}
+    out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[json.dumps(to_dict(cfg), sort_keys=True)])))
+    out += _scene(cfg)
     t = np.asarray(log.t)
     half_b = cfg.pedestrian.body_size / 2
     tr, est = log.truth, log.estimate
-    rec.send_columns(PED_TRUE, _time(t), rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
-    rec.send_columns(PED_EST, _time(t), rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
+    send(PED_TRUE, t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
+    send(PED_EST, t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
     centers = np.stack([tr["x"], tr["y"]], axis=1)
-    rec.send_columns(PED_TRUE_BOX, _time(t), rr.Boxes2D.columns(centers=centers, half_sizes=np.full((len(t), 2), half_b)))
-    rec.send_columns(PED_EST_POINT, _time(t), rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
+    send(PED_TRUE_BOX, t, rr.Boxes2D.columns(centers=centers, half_sizes=np.full((len(t), 2), half_b)))
+    send(PED_EST_POINT, t, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
     boxes = np.concatenate(log.boxes) if log.boxes else np.zeros((0, 4))
     columns = rr.Boxes2D.columns(
         centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
         half_sizes=np.stack([(boxes[:, 1] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 2]) / 2], axis=1),
     )
-    rec.send_columns(PREDICTION, _time(t), columns.partition([len(b) for b in log.boxes]))
+    send(PREDICTION, t, columns.partition([len(b) for b in log.boxes]))
     veh = cfg.vehicle
     for av_id, track in log.avs.items():
         if not track.t:
@@ -125,27 +136,23 @@ def _send(rec: rr.RecordingStream, cfg: Config, log: EpisodeLog) -> None:
         n = len(ta)
         c = np.repeat(np.stack([xs, np.full(n, cfg.road.lane_center_y)], axis=1), 2, axis=0)
         h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
-        rec.send_columns(f"{AV_BOX}/{av_id}", _time(ta), rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
-        values = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
-        rec.send_columns(
-            f"{AVS}/{av_id}",
-            _time(ta),
-            rr.AnyValues.columns(
-                **values, spawn_t=np.full(n, track.spawn_t), arrival_t=np.full(n, np.nan if track.arrival_t is None else track.arrival_t)
-            ),
-        )
-        for name, series in (("speed", values["v"]), ("accel", values["a"]), ("solve_time_ms", values["solve_time_s"] * 1e3)):
-            rec.send_columns(f"{PLOTS}/{name}/{av_id}", _time(ta), rr.Scalars.columns(scalars=series))
+        send(f"{AV_BOX}/{av_id}", ta, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
+        fields = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
+        arrival = np.full(n, np.nan if track.arrival_t is None else track.arrival_t)
+        send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields, spawn_t=np.full(n, track.spawn_t), arrival_t=arrival))
+        for name, series in (("speed", fields["v"]), ("accel", fields["a"]), ("solve_time_ms", fields["solve_time_s"] * 1e3)):
+            send(f"{PLOTS}/{name}/{av_id}", ta, rr.Scalars.columns(scalars=series))
     for kind in EVENT_KINDS:
         evs = [e for e in log.events if e["kind"] == kind]
         if not evs:
             continue
         te = [e["t"] for e in evs]
-        rec.send_columns(f"{EVENTS}/{kind}", _time(te), rr.TextLog.columns(text=[e["text"] for e in evs]))
+        send(f"{EVENTS}/{kind}", te, rr.TextLog.columns(text=[e["text"] for e in evs]))
         extra = {"av": np.array([e["av"] for e in evs]), "value": np.array([e["value"] for e in evs], dtype=float)}
         if kind == "decision":
             extra["accepted"] = np.array([e["accepted"] for e in evs])
-        rec.send_columns(f"{EVENTS}/{kind}", _time(te), rr.AnyValues.columns(**extra))
+        send(f"{EVENTS}/{kind}", te, rr.AnyValues.columns(**extra))
+    return out
 
 
 # -- reading -------------------------------------------------------------------------------------

@@ -1,0 +1,92 @@
+"""bmpc report from the recordings alone: the files it writes, its verdicts, its refusals."""
+
+import shutil
+
+import pandas as pd
+import pytest
+
+from bmpc.pedestrian.gap_model import save_model
+from tests.conftest import assert_user_error, run_cli
+
+N = 6
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory, model):
+    root = tmp_path_factory.mktemp("report")
+    save_model(model, root / "m.skops")
+    proc = run_cli("simulate", "--n", str(N), "--out", str(root / "run"), "--model", str(root / "m.skops"), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    return root
+
+
+def test_report_writes_tables_figures_and_verdicts(run):
+    proc = run_cli("report", str(run / "run"))
+    assert proc.returncode == 0, proc.stderr
+    out = run / "run" / "report"
+    for name in ("table3.csv", "table3.md", "table4.csv", "table4.md", "fig8.png", "fig9.png", "report.md", "interactions.csv"):
+        assert (out / name).stat().st_size > 0, name
+    t3 = pd.read_csv(out / "table3.csv", index_col=0)
+    assert t3.loc["pedestrians", "bmpc"] == N and t3.loc["pedestrians", "baseline"] == N
+    assert t3.loc["crossings (accepted gaps)", "bmpc"] + t3.loc["without crossing intent", "bmpc"] <= N
+    inter = pd.read_csv(out / "interactions.csv")
+    assert len(inter) == 2 * N
+    # common random numbers: the same pedestrians (intent) for both controllers
+    both = inter.pivot(index="index", columns="controller", values="intent")
+    assert (both["bmpc"] == both["baseline"]).all()
+    assert (inter["t_int"] >= 0).all() and (inter["d_ped"] >= 0).all()
+    t4 = pd.read_csv(out / "table4.csv")
+    assert set(t4["metric"]) == {"t_int", "t_des", "d_ped", "v_m", "a_m", "j_m"} and set(t4["group"]) == {"no intent", "overall"}
+    overall = t4[t4["group"] == "overall"]
+    assert ((overall["bmpc_lo"] <= overall["bmpc_mean"]) & (overall["bmpc_mean"] <= overall["bmpc_hi"])).all()
+    text = (out / "report.md").read_text()
+    assert "interacting AV" in text and any(v in text for v in ("reproduced", "contradicted", "inconclusive"))
+    assert "Table III" in proc.stdout and "Table IV" in proc.stdout
+
+
+def test_bad_file_is_skipped_with_a_warning(run, tmp_path):
+    copy = tmp_path / "run"
+    shutil.copytree(run / "run", copy)
+    bad = copy / "recordings" / "bmpc" / "ped-000001.rrd"
+    bad.write_bytes(bad.read_bytes()[:1000])  # truncated
+    proc = run_cli("report", str(copy))
+    assert proc.returncode == 0, proc.stderr
+    assert "ped-000001.rrd" in proc.stderr and "warning" in proc.stderr
+    assert "1 skipped" in proc.stdout
+
+
+def test_mixed_configurations_are_not_mixed(run, tmp_path, model):
+    other = tmp_path / "other"
+    save_model(model, tmp_path / "m.skops")
+    proc = run_cli(
+        "simulate",
+        "--n",
+        "1",
+        "--controller",
+        "baseline",
+        "--out",
+        str(other),
+        "--model",
+        str(tmp_path / "m.skops"),
+        "--set",
+        "vehicle.v_ref=15",
+    )
+    assert proc.returncode == 0, proc.stderr
+    mixed = tmp_path / "mixed"
+    shutil.copytree(run / "run", mixed)
+    shutil.copy(other / "recordings" / "baseline" / "ped-000000.rrd", mixed / "recordings" / "baseline" / "ped-000099.rrd")
+    assert_user_error(run_cli("report", str(mixed)), "--config-hash")
+    manifest = pd.read_json(run / "run" / "manifest.json", typ="series")
+    proc = run_cli("report", str(mixed), "--config-hash", manifest["config_hash"])
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_nothing_to_report(tmp_path):
+    assert_user_error(run_cli("report", str(tmp_path / "missing")), "not found")
+    (tmp_path / "empty").mkdir()
+    assert_user_error(run_cli("report", str(tmp_path / "empty")), "no recordings")
+    junk = tmp_path / "junk" / "recordings" / "bmpc"
+    junk.mkdir(parents=True)
+    (junk / "ped-000000.rrd").write_bytes(b"not a recording")
+    proc = run_cli("report", str(tmp_path / "junk"))
+    assert proc.returncode == 2 and "could be read" in proc.stderr
