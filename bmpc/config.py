@@ -149,10 +149,10 @@ class Predictor:
     speed_sd_cross: float = _f(0.03, 0, 5, "mode velocity uncertainty across the direction of walking [m/s]")
     speed_sd_wait: float = _f(0.06, 0, 5, "mode velocity uncertainty of a waiting pedestrian [m/s]")
     wait_speed: float = _f(0.15, 0.01, 1, "below this estimated speed the pedestrian waits [m/s]")
-    stopping_fraction: float = _f(0.5, 0, 1, "a walker slower than this share of their walking speed is stopping [-]")
+    stopping_fraction: float = _f(0.75, 0, 1, "a walker slower than this share of their walking speed is stopping [-]")
     cross_vy: float = _f(0.3, 0.05, 2, "lateral speed above which a pedestrian off their path crosses [m/s]")
     cross_offset: float = _f(0.1, 0.01, 2, "lateral offset from the sidewalk path that starts a crossing [m]")
-    commit_time: float = _f(0.4, 0.1, 10, "a still pedestrian this long into a gap has rejected it [s]")
+    commit_time: float = _f(0.3, 0.1, 10, "a still pedestrian this long into a gap has rejected it [s]")
     mode_threshold: float = _f(0.5, 0, 1, "tau (p_thres): modes at least this probable are obstacles [-]")
     default_speed: float = _f(1.25, 0.1, 3, "walking speed assumed before any is observed [m/s]")
 

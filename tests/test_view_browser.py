@@ -85,9 +85,10 @@ def test_web_viewer_shows_the_recording(tmp_path, cfg, model, chromium):
             browser.close()
         assert zone > 20, "the scene (decision zone) did not appear"
         assert curves > 500, "the time series did not appear"
-        artifacts = Path(os.environ.get("BMPC_ARTIFACTS", tmp_path))
-        artifacts.mkdir(parents=True, exist_ok=True)
-        shutil.copy(shot, artifacts / "viewer.png")
+        if os.environ.get("BMPC_ARTIFACTS"):  # keep the screenshot (the README's comes from here)
+            artifacts = Path(os.environ["BMPC_ARTIFACTS"])
+            artifacts.mkdir(parents=True, exist_ok=True)
+            shutil.copy(shot, artifacts / "viewer.png")
     finally:
         proc.terminate()  # SIGTERM: bmpc view stops its Rerun server
         proc.wait(timeout=30)

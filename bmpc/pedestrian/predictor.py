@@ -195,7 +195,7 @@ class Predictor:
         if self.state not in (State.APPROACH, State.WAIT):
             self._gap_t = None
         p_now = 0.0
-        if self._gap_t is not None and t - self._gap_t <= cfg.predictor.commit_time:
+        if self._gap_t is not None and t - self._gap_t <= cfg.predictor.commit_time + 1e-9:
             p_now = self._gap_p
         modes = self._propagate(pos, vel, wait, p_now, av_x, av_v)
         p_cross = float(sum(m.probability for m in modes if m.name != "keep"))
