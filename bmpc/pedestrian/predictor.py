@@ -4,10 +4,13 @@ Input each step: the observed pedestrian position (position only: the paper's mi
 and the AVs (id, centre x, speed). The predictor
 
 1. tracks position and velocity with a constant-velocity filterpy ``KalmanFilter``;
-2. estimates the discrete state with guards: on the road or moving laterally faster than
-   ``cross_vy`` -> Cross; beyond the far curb, or past the decision zone on the near sidewalk ->
-   Walk away; slower than ``wait_speed`` -> Wait; otherwise Approach. Cross and Walk away are
-   absorbing (the AVs assume intent until the pedestrian has walked out of the decision zone);
+2. estimates the discrete state with guards: on the road, or in the decision zone (Assumption 2:
+   crossings start at the crosswalk) stepped ``cross_offset`` off the sidewalk path while moving
+   laterally faster than ``cross_vy`` -> Cross (held while on the road or still stepping out);
+   beyond the far curb, or past the decision zone on the near sidewalk -> Walk away (absorbing:
+   the AVs assume intent until the pedestrian has walked out of the zone); slower than
+   ``wait_speed``, or slowing below ``stopping_fraction`` of the walking speed -> Wait; otherwise
+   Approach;
 3. at the start of a gap (an AV passes the pedestrian) inside the decision zone, evaluates the
    learned gap-acceptance model once and holds that probability for the gap (Assumption 3). A
    pedestrian who accepted starts walking at once, so one still standing ``commit_time`` into the
@@ -156,8 +159,12 @@ class Predictor:
             return State.WALK_AWAY
         if pos[1] > road.far_curb_y or (self.state != State.CROSS and pos[0] > road.decision_zone_end):
             return State.WALK_AWAY
-        stepped_out = pos[1] - self._path_y > p.cross_offset and vel[1] > p.cross_vy
-        if self.state == State.CROSS or pos[1] > road.near_curb_y or stepped_out:
+        near_crosswalk = road.decision_zone_start <= pos[0] <= road.decision_zone_end  # Assumption 2
+        offset = pos[1] - self._path_y
+        stepped_out = near_crosswalk and offset > p.cross_offset and vel[1] > p.cross_vy
+        # A crossing holds while on the road or still stepping out; a false start on the sidewalk ends.
+        still_crossing = self.state == State.CROSS and (offset > p.cross_offset or vel[1] > p.cross_vy / 2)
+        if pos[1] > road.near_curb_y or stepped_out or still_crossing:
             return State.CROSS
         speed = np.hypot(*vel)
         if speed < p.wait_speed or (self.state == State.WAIT and speed < p.stopping_fraction * self._walk_speed):
