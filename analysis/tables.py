@@ -157,7 +157,9 @@ def claims(frame: pd.DataFrame, t4: pd.DataFrame, seed: int = 0) -> pd.DataFrame
 def _fmt(v, digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "NA"
-    return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
+    if isinstance(v, (float, np.floating)) and float(v).is_integer() and abs(v) < 1e9:
+        return str(int(v))
+    return f"{v:.{digits}g}" if isinstance(v, (float, np.floating)) else str(v)
 
 
 def to_markdown(df: pd.DataFrame, index: bool = True) -> str:
