@@ -195,7 +195,8 @@ def simulate_cmd(
     overhead = 100 * stats.record_s / max(stats.episode_s, 1e-9)
     out.print(
         f"{run_dir}: {stats.done} episodes in {stats.wall_s:.1f} s ({stats.skipped} already there); "
-        f"{per_ep:.2f} s per episode, {per_step:.3f} ms per control step, recording +{overhead:.1f} %"
+        f"{per_ep:.2f} s per episode, {per_step:.3f} ms per control step, recording +{overhead:.1f} %; "
+        f"peak memory {stats.peak_rss / 2**20:.0f} MiB (client + {len(stats.worker_maxrss)} workers)"
     )
 
 

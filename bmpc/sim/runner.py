@@ -17,6 +17,8 @@ import contextlib
 import hashlib
 import json
 import logging
+import os
+import resource
 import subprocess
 import time
 from collections.abc import Callable, Iterator
@@ -67,6 +69,8 @@ def run_task(cfg_data: dict, model_bytes: bytes, controller: str, seed: int, ind
     return {
         "controller": controller,
         "index": index,
+        "pid": os.getpid(),
+        "maxrss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,  # Linux: KiB
         "rrd": data,
         "collisions": sum(e["kind"] == "collision" for e in log.events),
         "episode_s": log.wall_time_s,
@@ -87,6 +91,13 @@ class RunStats:
     record_s: float = 0.0
     steps: int = 0
     wall_s: float = 0.0
+    worker_maxrss: dict[int, int] = field(default_factory=dict)  # pid -> peak resident bytes
+    client_maxrss: int = 0
+
+    @property
+    def peak_rss(self) -> int:
+        """Peak resident memory of the client plus every worker process [bytes]."""
+        return self.client_maxrss + sum(self.worker_maxrss.values())
 
 
 def _versions() -> dict[str, str]:
@@ -237,6 +248,7 @@ def simulate(
                 stats.episode_s += res["episode_s"]
                 stats.record_s += res["record_s"]
                 stats.steps += res["steps"]
+                stats.worker_maxrss[res["pid"]] = max(stats.worker_maxrss.get(res["pid"], 0), res["maxrss"])
                 if on_result is not None:
                     on_result(res, stats, len(todo))
         except BaseException:
@@ -244,4 +256,5 @@ def simulate(
                 fut.cancel()
             raise
     stats.wall_s = time.perf_counter() - t0
+    stats.client_maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return stats
