@@ -1,6 +1,6 @@
 import numpy as np
 
-from bmpc.pedestrian.behaviour import TruePedestrian, critical_gap_mean, draw_traits, p_accept_true
+from bmpc.pedestrian.behaviour import Traits, TruePedestrian, critical_gap_mean, p_accept_true
 from bmpc.pedestrian.features import FEATURES
 from bmpc.pedestrian.states import State
 from bmpc.seeding import streams
@@ -49,12 +49,21 @@ def test_decisions_only_in_decision_zone_and_intent_share(cfg, dataset):
 
 def test_accepting_pedestrian_crosses_at_once(cfg):
     rng = streams(3, 0)
-    ped = TruePedestrian(cfg, draw_traits(cfg, rng.traits), rng.motion, rng.decision)
+    ped = TruePedestrian(cfg, Traits(speed=1.2, intent=True, wait_x=0.0), rng.motion, rng.decision)
     ped.x = -1.0
     # one AV just passed (rear below x), the next 200 m away: a 13 s gap is accepted almost surely
     ids = np.array([0, 1])
-    ped.step(0.0, ids, np.array([0.0, 200.0]), np.array([15.0, 15.0]))
+    assert ped.step(0.0, ids, np.array([0.0, 200.0]), np.array([15.0, 15.0])) is None  # no gap start yet
     d = ped.step(0.1, ids, np.array([-4.0, 198.5]), np.array([15.0, 15.0]))
-    if ped.traits.intent:
-        assert d is not None and d.accepted and ped.state == State.CROSS
-        assert ped.accepted_gap > 12
+    assert d is not None and d.accepted and ped.state == State.CROSS
+    assert ped.accepted_gap > 12 and d.p_true > 0.99
+
+
+def test_no_intent_never_decides(cfg):
+    rng = streams(3, 1)
+    ped = TruePedestrian(cfg, Traits(speed=1.2, intent=False, wait_x=0.0), rng.motion, rng.decision)
+    ped.x = -1.0
+    ids = np.array([0, 1])
+    ped.step(0.0, ids, np.array([0.0, 200.0]), np.array([15.0, 15.0]))
+    assert ped.step(0.1, ids, np.array([-4.0, 198.5]), np.array([15.0, 15.0])) is None
+    assert ped.state == State.APPROACH
