@@ -20,8 +20,6 @@ import numpy as np
 from bmpc.config import Config
 from bmpc.control.types import EgoState, Plan, rollout, validate
 
-STATES = ("maintain", "accelerate", "yield", "hard-stop")
-
 
 class BaselineFSM:
     def __init__(self, config: Config | None = None) -> None:

@@ -11,7 +11,6 @@ import numpy as np
 from bmpc.config import Config
 
 STATUSES = ("optimal", "optimal-hard", "fallback", "rule")
-SIDES = ("yield", "pass", "none")
 
 
 @dataclass(frozen=True)
