@@ -20,7 +20,6 @@ side-fixed / median floor}, "targets": {name: {"value", "limit", "met"}}}``.
 
 from __future__ import annotations
 
-import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -28,7 +27,7 @@ import numpy as np
 
 from bmpc.config import Config
 from bmpc.control import BMPC, BaselineFSM, EgoState, Plan
-from bmpc.control.collision import reachable, side_bounds, windows
+from bmpc.control.collision import windows
 from bmpc.control.handbuilt import ClarabelFloor, HandBuiltQP
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.sim.episode import run_episode
@@ -71,19 +70,11 @@ def _stats(seconds: list[float], qps: list[int] | None = None) -> dict:
 
 
 def _floor_qps(ctrl: BMPC, step: Step):
-    """The QPs side-fixed solves for this step (same pruning, same escalation)."""
-    cfg = ctrl.config
-    wins = windows(cfg, step.obstacles)
+    """The QPs side-fixed solves for this step (the same candidates, the same escalation)."""
+    wins = windows(ctrl.config, step.obstacles)
     lead = ctrl.lead_bounds(step.leader)
     for hard in (False, True):
-        far, near = reachable(cfg, step.ego.x, step.ego.v, hard)
-        batch = []
-        for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
-            lo, hi = side_bounds(cfg, step.obstacles, wins, sides, cfg.mpc.inactive_bound)
-            if (lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any():
-                continue
-            batch.append(ctrl.qp_input(step.ego, lo, hi, lead, hard))
-        yield batch
+        yield [qp for _, qp in ctrl.side_candidates(step.ego, step.obstacles, wins, lead, hard)]
         if step.cls != "hard":
             return
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from bmpc.config import Config
 from bmpc.control.collision import Window, reachable, side_bounds, windows
-from bmpc.control.qp import FastQP, Model, QPInput, QPResult
+from bmpc.control.qp import FastQP, Model, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, no_reverse, rollout, validate
 
 MODES = ("side-fixed", "mixed-integer")
@@ -63,9 +63,7 @@ class BMPC:
 
     def solve_qp(self, qp: QPInput) -> QPResult:
         """Solve one side-fixed QP on the fast path."""
-        big = self.config.mpc.inactive_bound
-        positions = bool((qp.lo > -big).any() or (qp.hi < big).any())
-        return self._fast[(positions, bool((qp.lead > -big).any()))].solve(qp)
+        return self._fast[qp_variant(qp, self.config.mpc.inactive_bound)].solve(qp)
 
     def _fallback(self, ego: EgoState, n_obs: int, reason: str, t0: float, iterations: int, qps: int) -> Plan:
         cfg = self.config
@@ -121,20 +119,24 @@ class BMPC:
                 return self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps)
         return self._fallback(ego, len(obs), "infeasible within the hard bounds", t0, iterations, qps)
 
-    def _side_fixed(self, ego, obs, wins: list[Window], lead_lo, hard: bool):
+    def side_candidates(self, ego, obs, wins: list[Window], lead_lo, hard: bool) -> list[tuple[tuple[str, ...], QPInput]]:
+        """Every side combination that is not provably infeasible, with its QP (no window: one QP)."""
         cfg, big = self.config, self.config.mpc.inactive_bound
-        if not wins:  # nothing to decide: one QP
-            res = self.solve_qp(self.qp_input(ego, np.full(cfg.horizon_steps, -big), np.full(cfg.horizon_steps, big), lead_lo, hard))
-            return (res if res.feasible else None), (), res.iterations, 1
-        far, near = reachable(cfg, ego.x, ego.v, hard)
+        far, near = reachable(cfg, ego.x, ego.v, hard) if wins else (None, None)
+        out = []
+        for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
+            lo, hi = side_bounds(cfg, obs, wins, sides, big)
+            if wins and ((lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any()):
+                continue  # provably infeasible: no plan within the limits reaches these bounds
+            out.append((sides, self.qp_input(ego, lo, hi, lead_lo, hard)))
+        return out
+
+    def _side_fixed(self, ego, obs, wins: list[Window], lead_lo, hard: bool):
         best: QPResult | None = None
         best_sides: tuple[str, ...] = ()
         iterations = qps = 0
-        for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
-            lo, hi = side_bounds(cfg, obs, wins, sides, big)
-            if (lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any():
-                continue  # provably infeasible: no plan within the limits reaches these bounds
-            res = self.solve_qp(self.qp_input(ego, lo, hi, lead_lo, hard))
+        for sides, qp in self.side_candidates(ego, obs, wins, lead_lo, hard):
+            res = self.solve_qp(qp)
             iterations += res.iterations
             qps += 1
             if res.feasible and (best is None or res.cost < best.cost):

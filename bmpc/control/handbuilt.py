@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from bmpc.config import Config
-from bmpc.control.qp import QPInput
+from bmpc.control.qp import QPInput, qp_variant
 
 
 class HandBuiltQP:
@@ -147,9 +147,7 @@ class ClarabelFloor:
                 self._variants[(positions, leader)] = (rows, solver)
 
     def solve(self, qp: QPInput) -> tuple[bool, float, int]:
-        big = self.hb.cfg.mpc.inactive_bound
-        positions = bool((qp.lo > -big).any() or (qp.hi < big).any())
-        rows, solver = self._variants[(positions, bool((qp.lead > -big).any()))]
+        rows, solver = self._variants[qp_variant(qp, self.hb.cfg.mpc.inactive_bound)]
         q, lo, hi, c = self.hb.vectors(qp)
         m_eq = self.hb.n_eq
         solver.update(q=q, b=np.concatenate([lo[:m_eq], hi[rows], -lo[rows]]))

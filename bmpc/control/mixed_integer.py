@@ -16,7 +16,7 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from bmpc.control.collision import active_rows
+from bmpc.control.collision import active_rows, windows
 from bmpc.control.qp import QPResult
 
 BIG_M = 1000.0  # [m] far more than any distance within one horizon
@@ -79,8 +79,6 @@ def solve_mixed_integer(ctrl, ego, obs: list[np.ndarray], lead_lo: np.ndarray, h
 
 def _window_sides(cfg, obs, per_obstacle: list[str]) -> tuple[str, ...]:
     """Spread the per-obstacle sides over that obstacle's windows (the order ``windows`` uses)."""
-    from bmpc.control.collision import windows
-
     it = iter(per_obstacle)
     side_of: dict[int, str] = {}
     out = []

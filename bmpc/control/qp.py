@@ -51,6 +51,11 @@ class QPInput:
     hard: bool  # hard bounds instead of the comfortable limits
 
 
+def qp_variant(qp: QPInput, big: float) -> tuple[bool, bool]:
+    """(position bounds set, car-following bounds set): which compiled variant can hold ``qp``."""
+    return bool((qp.lo > -big).any() or (qp.hi < big).any()), bool((qp.lead > -big).any())
+
+
 @dataclass(frozen=True)
 class QPResult:
     feasible: bool

@@ -43,8 +43,7 @@ def evaluate_sessions(cfg: Config, model: GapModel, traj: pd.DataFrame, rng: np.
             pred = hybrid.update(ts[i], obs[i], np.asarray(av_id[i]), np.asarray(av_x[i], dtype=float), np.asarray(av_v[i], dtype=float))
             call_times.append(time.perf_counter() - t0)
             cv_mean, cv_rects = cv.update(obs[i])
-            kept = pred.retained(tau)
-            best = max(kept, key=lambda m: m.probability)
+            kept, best = pred.retained(tau), pred.most_probable(tau)
             for h, k in zip(HORIZONS_S, ks, strict=True):
                 j = i + k + 1
                 if j >= len(g):
