@@ -1,4 +1,4 @@
-"""Fig. 8 (minimum distance vs accepted gap) and Fig. 9 (t_des, v_m, a_m, j_m vs accepted gap)."""
+"""Fig. 8 (minimum distance vs accepted gap), Fig. 9 (t_des, v_m, a_m, j_m vs accepted gap), the gaps offered and accepted."""
 
 from __future__ import annotations
 
@@ -58,5 +58,57 @@ def fig9(frame: pd.DataFrame, path: Path) -> None:
         ax.set_ylabel(label)
     axes[0, 0].legend()
     fig.suptitle("Fig. 9: performance during the interaction vs accepted gap (crossing pedestrians)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def fig_gaps(decisions: pd.DataFrame, path: Path, t_min: float | None = None) -> None:
+    """Histograms of the gaps offered to deciding pedestrians and of those accepted, per controller."""
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    bins = np.arange(0.0, 20.5, 0.5)
+    for ax, (c, (label, color, _)) in zip(axes, STYLE.items(), strict=True):
+        d = decisions[decisions["controller"] == c]
+        ax.hist(d["gap"], bins=bins, color=color, alpha=0.35, label=f"offered ({len(d)})")
+        acc = d[d["accepted"].astype(bool)]
+        ax.hist(acc["gap"], bins=bins, color=color, alpha=0.9, histtype="step", linewidth=2, label=f"accepted ({len(acc)})")
+        if t_min is not None:
+            ax.axvline(t_min, color="k", linestyle="--", linewidth=1, label=f"t_min = {t_min:g} s")
+        ax.set_title(label)
+        ax.set_xlabel("gap [s]")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    axes[0].set_ylabel("decisions")
+    fig.suptitle("Gaps offered to pedestrians deciding in the zone, and those accepted")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def sweep_figure(table: pd.DataFrame, claim_names: pd.DataFrame, path: Path) -> None:
+    """Each claim's paired estimate [95 % CI] against the setting; marker colour by verdict."""
+    import numpy as np
+
+    colors = {"reproduced": "tab:green", "contradicted": "tab:red", "inconclusive": "tab:gray"}
+    keys = list(claim_names["key"])
+    ncols = 3
+    nrows = int(np.ceil(len(keys) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5 * ncols, 3.6 * nrows), squeeze=False)
+    xs = np.arange(len(table))
+    for ax, key, name in zip(axes.ravel(), keys, claim_names["claim"], strict=False):
+        est = table[f"{key}_estimate"].to_numpy(dtype=float)
+        lo = table[f"{key}_lo"].to_numpy(dtype=float)
+        hi = table[f"{key}_hi"].to_numpy(dtype=float)
+        for x, e, a, b, v in zip(xs, est, lo, hi, table[f"{key}_verdict"], strict=True):
+            yerr = None if not (np.isfinite(a) and np.isfinite(b)) else [[e - a], [b - e]]
+            ax.errorbar([x], [e], yerr=yerr, fmt="o", color=colors.get(v, "k"), capsize=3)
+        ax.axhline(0.5 if key == "slows_before_walk" else 0.0, color="k", linewidth=0.8, linestyle="--")
+        ax.set_title(name, fontsize=9)
+        ax.set_xticks(xs)
+        ax.set_xticklabels(table["setting"], rotation=40, ha="right", fontsize=7)
+        ax.grid(alpha=0.3)
+    for ax in axes.ravel()[len(keys) :]:
+        ax.axis("off")
+    fig.suptitle("bmpc sweep: each claim's estimate [95 % CI] per setting (green reproduced, red contradicted, grey inconclusive)")
     fig.tight_layout()
     _save(fig, path)

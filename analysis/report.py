@@ -9,21 +9,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from bmpc.analysis import definitions
 from bmpc.analysis import frames as frames_mod
-from bmpc.analysis.figures import fig8, fig9
+from bmpc.analysis.figures import fig8, fig9, fig_gaps
 from bmpc.analysis.tables import claims, table3, table4, table4_display, to_markdown
 from bmpc.io import write_bytes_atomic
-
-RULES = """Each claim is judged by a rule fixed before looking at the numbers:
-- a comparison is *reproduced* when the paired difference B-MPC - baseline (paired by episode) has
-  the paper's sign and its 95 % bootstrap interval excludes 0, *inconclusive* when the interval
-  includes 0, *contradicted* otherwise;
-- "B-MPC has no collisions" is reproduced at 0 collisions of N episodes;
-- "baseline collides at short gaps" is reproduced when there is at least one baseline collision and
-  every one happened at an accepted gap below the median accepted gap;
-- "B-MPC slows before walking" is reproduced when the mean of (first time the interacting B-MPC
-  AV's acceleration drops below -0.5 m/s^2, within 5 s before the walk start to the end of the
-  interaction) - (walk start) is negative with an interval that excludes 0."""
 
 
 @dataclass
@@ -44,7 +34,7 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
     run = frames_mod.load_run(run_dir, config_hash, progress)
     read_s = time.perf_counter() - t0
     frame = run.interactions
-    t3, t4 = table3(frame), table4(frame)
+    t3, t4 = table3(frame, run.decisions, run.config.traffic.min_time_gap), table4(frame)
     verdicts = claims(frame, t4)
     t4_text = table4_display(t4)
     out = run_dir / "report"
@@ -56,6 +46,7 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
     write_bytes_atomic(out / "table4.md", (to_markdown(t4_text, index=False) + "\n").encode())
     fig8(frame, out / "fig8.png")
     fig9(frame, out / "fig9.png")
+    fig_gaps(run.decisions, out / "gaps.png", run.config.traffic.min_time_gap)
     write_bytes_atomic(out / "interactions.csv", frame.to_csv(index=False).encode())
     n_files = len(frame) + len(run.skipped)
     text = "\n\n".join(
@@ -64,11 +55,11 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
             f"{len(frame)} recordings (config {run.config_hash}) read in {read_s:.1f} s"
             + (f"; {len(run.skipped)} unreadable skipped: {', '.join(run.skipped)}" if run.skipped else "")
             + ". Everything below is computed from the .rrd recordings alone.",
-            "## Definitions\n\n" + (frames_mod.__doc__ or "").split("Definitions", 1)[1].split(":", 1)[1].strip(),
+            "## Definitions\n\n" + (definitions.__doc__ or "").split("\n\n", 1)[1].strip(),
             "## Table III: simulation runs\n\n" + to_markdown(t3_csv),
             "## Table IV: performance (mean [95 % bootstrap CI])\n\n" + to_markdown(t4_text, index=False),
-            "## Claims of Section V\n\n" + RULES + "\n\n" + to_markdown(verdicts, index=False),
-            "## Figures\n\n![Fig. 8](fig8.png)\n\n![Fig. 9](fig9.png)",
+            "## Claims of Section V\n\n" + definitions.RULES + "\n\n" + to_markdown(verdicts, index=False),
+            "## Figures\n\n![Fig. 8](fig8.png)\n\n![Fig. 9](fig9.png)\n\n![Gaps offered and accepted](gaps.png)",
         ]
     )
     write_bytes_atomic(out / "report.md", (text + "\n").encode())

@@ -5,12 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-METRICS = ("t_int", "t_des", "d_ped", "v_m", "a_m", "j_m")
-UNITS = {"t_int": "s", "t_des": "s", "d_ped": "m", "v_m": "m/s", "a_m": "m/s^2", "j_m": "m/s^3"}
+from bmpc.analysis.definitions import (
+    comparison_verdict,
+    no_collision_verdict,
+    short_gap_collision_verdict,
+    slows_before_verdict,
+)
+
+METRICS = ("t_int", "t_des", "t_des_window", "d_ped", "v_m", "a_m", "j_m")
+UNITS = {"t_int": "s", "t_des": "s", "t_des_window": "s", "d_ped": "m", "v_m": "m/s", "a_m": "m/s^2", "j_m": "m/s^3"}
+LABELS = {"t_des": "t_des from the shared origin", "t_des_window": "t_des from the window start"}
 PAPER_IV = {  # Table IV of the paper: (B-MPC, baseline) per group; None where the paper says NA
     "no intent": {
         "t_int": (6.44, 3.38),
         "t_des": (8.74, 8.27),
+        "t_des_window": (8.74, 8.27),
         "d_ped": (None, None),
         "v_m": (13.9, 14.8),
         "a_m": (-0.10, -0.04),
@@ -19,13 +28,19 @@ PAPER_IV = {  # Table IV of the paper: (B-MPC, baseline) per group; None where t
     "overall": {
         "t_int": (6.08, 4.01),
         "t_des": (9.47, 11.14),
+        "t_des_window": (9.47, 11.14),
         "d_ped": (33.7, 20.1),
         "v_m": (13.3, 9.3),
         "a_m": (-0.51, -1.90),
         "j_m": (0.11, 0.18),
     },
 }
-PAPER_III = {"pedestrians": (500, 500), "AVs": (1434, 1401), "crossings (accepted gaps)": (411, 405), "without crossing intent": (89, 95)}
+PAPER_III = {
+    "pedestrians": (500, 500),
+    "AVs (passing the pedestrian)": (1434, 1401),
+    "crossings (accepted gaps)": (411, 405),
+    "without crossing intent": (89, 95),
+}
 CONTROLLERS = ("bmpc", "baseline")
 N_BOOT = 2000
 
@@ -40,18 +55,27 @@ def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, n_boot: int = N_B
     return float(v.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
-def table3(frame: pd.DataFrame) -> pd.DataFrame:
+def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: float = 2.0) -> pd.DataFrame:
     rows = {}
     for c in CONTROLLERS:
         f = frame[frame["controller"] == c]
+        d = decisions[decisions["controller"] == c] if decisions is not None else pd.DataFrame({"gap": [], "accepted": []})
         rows[c] = {
             "pedestrians": len(f),
-            "AVs": int(f["n_avs"].sum()),
+            "AVs (passing the pedestrian)": int(f["avs_passing"].sum()),
+            "AVs simulated": int(f["n_avs"].sum()),
             "crossings (accepted gaps)": int(f["crossed"].sum()),
             "without crossing intent": int((~f["intent"]).sum()),
             "collisions": int(f["collisions"].sum()),
             "fallbacks": int(f["fallbacks"].sum()),
+            "AV-AV overlaps": int(f["av_overlaps"].sum()),
+            "most active windows in one step": int(f["max_windows"].max()) if len(f) else 0,
+            "most side combinations in one step": int(f["max_combinations"].max()) if len(f) else 0,
             "time-capped episodes": int(f["time_capped"].sum()),
+            "gaps offered to deciding pedestrians": len(d),
+            f"gaps offered shorter than t_min = {t_min:g} s": int((d["gap"] < t_min).sum()),
+            "shortest gap offered [s]": round(float(d["gap"].min()), 2) if len(d) else np.nan,
+            "shortest gap accepted [s]": round(float(d.loc[d["accepted"].astype(bool), "gap"].min()), 2) if d["accepted"].any() else np.nan,
         }
     out = pd.DataFrame(rows)
     out["paper B-MPC"] = [PAPER_III.get(k, (None, None))[0] for k in out.index]
@@ -84,25 +108,32 @@ def table4(frame: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _verdict(sign: int, lo: float, hi: float) -> str:
-    if not np.isfinite(lo) or not np.isfinite(hi):
-        return "inconclusive"
-    if lo <= 0 <= hi:
-        return "inconclusive"
-    return "reproduced" if (lo > 0) == (sign > 0) else "contradicted"
+def slowing_before(frame: pd.DataFrame, rng: np.random.Generator) -> dict:
+    """The slow-lead statistics of the B-MPC crossings (rule: ``definitions.RULES``)."""
+    cross = frame[(frame["controller"] == "bmpc") & frame["crossed"]]
+    lead = cross["slow_lead"].to_numpy(dtype=float)
+    before = (np.isfinite(lead) & (lead < 0)).astype(float)
+    share, lo, hi = bootstrap_ci(before, rng)
+    defined = lead[np.isfinite(lead)]
+    median = float(np.median(defined)) if len(defined) else np.nan
+    return {"n": len(lead), "share": share, "lo": lo, "hi": hi, "median": median, "n_slowing": len(defined)}
 
 
 def claims(frame: pd.DataFrame, t4: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
-    """The claims of Section V, each judged by the rule fixed in advance (see report.md)."""
+    """The claims of Section V, each judged by the rule fixed in advance (``definitions.RULES``).
+
+    Columns: claim, ours (text), verdict, and the numbers behind it (estimate, lo, hi)."""
     rng = np.random.default_rng(seed + 1)
     overall = t4[t4["group"] == "overall"].set_index("metric")
     rows = []
     bm = frame[frame["controller"] == "bmpc"]
     n_col = int(bm["collisions"].sum())
-    rows.append(("B-MPC has no collisions", f"{n_col} collisions in {len(bm)} episodes", "reproduced" if n_col == 0 else "contradicted"))
+    rows.append(
+        ("no_collisions", "B-MPC has no collisions", f"{n_col} of {len(bm)} episodes", no_collision_verdict(n_col), n_col, np.nan, np.nan)
+    )
     for metric, sign, text in (
-        ("d_ped", +1, "B-MPC keeps a larger minimum distance d_ped"),
-        ("t_des", -1, "B-MPC reaches the destination sooner (lower t_des)"),
+        ("d_ped", +1, "B-MPC keeps a larger minimum distance d_ped (crossings)"),
+        ("t_des", -1, "B-MPC reaches the destination sooner (lower t_des, shared origin)"),
         ("v_m", +1, "B-MPC drives faster during the interaction (higher v_m)"),
         ("j_m", -1, "B-MPC is smoother (lower j_m)"),
         ("t_int", +1, "B-MPC interacts longer (higher t_int)"),
@@ -110,9 +141,13 @@ def claims(frame: pd.DataFrame, t4: pd.DataFrame, seed: int = 0) -> pd.DataFrame
         r = overall.loc[metric]
         rows.append(
             (
+                metric,
                 text,
                 f"paired diff {r['diff_mean']:+.3g} [{r['diff_lo']:+.3g}, {r['diff_hi']:+.3g}] {UNITS[metric]}",
-                _verdict(sign, r["diff_lo"], r["diff_hi"]),
+                comparison_verdict(sign, r["diff_lo"], r["diff_hi"]),
+                r["diff_mean"],
+                r["diff_lo"],
+                r["diff_hi"],
             )
         )
     abs_a = frame.assign(abs_a=frame["a_m"].abs())
@@ -120,38 +155,39 @@ def claims(frame: pd.DataFrame, t4: pd.DataFrame, seed: int = 0) -> pd.DataFrame
     m, lo, hi = bootstrap_ci((pairs["bmpc"] - pairs["baseline"]).to_numpy(), rng)
     rows.append(
         (
+            "abs_a_m",
             "B-MPC needs less acceleration effort (smaller |a_m|)",
             f"paired diff of |a_m| {m:+.3g} [{lo:+.3g}, {hi:+.3g}] m/s^2",
-            _verdict(-1, lo, hi),
+            comparison_verdict(-1, lo, hi),
+            m,
+            lo,
+            hi,
         )
     )
     base = frame[frame["controller"] == "baseline"]
     gaps = frame.loc[frame["crossed"], "accepted_gap"]
     median = float(gaps.median()) if len(gaps) else np.nan
     hits = base[base["collisions"] > 0]
+    verdict = short_gap_collision_verdict(hits["accepted_gap"].to_numpy(), median)
     if len(hits) == 0:
-        rows.append(("Baseline collides at short gaps", f"0 baseline collisions (median accepted gap {median:.2f} s)", "contradicted"))
+        text = f"0 baseline collisions (median accepted gap {median:.2f} s)"
     else:
-        short = bool((hits["accepted_gap"] < median).all())
-        rows.append(
-            (
-                "Baseline collides at short gaps",
-                f"{len(hits)} episodes with collisions, gaps {sorted(np.round(hits['accepted_gap'], 2))} vs median {median:.2f} s",
-                "reproduced" if short else "contradicted",
-            )
-        )
-    cross = bm[bm["crossed"]]
-    lead = cross["first_slow"] - cross["walk_start"]
-    lead = lead[np.isfinite(lead) & (cross["first_slow"] >= cross["walk_start"] - 5.0) & (cross["first_slow"] <= cross["t_end"])]
-    m, lo, hi = bootstrap_ci(lead.to_numpy(), rng)
+        text = f"{len(hits)} episodes with collisions, gaps {sorted(np.round(hits['accepted_gap'], 2).tolist())} vs median {median:.2f} s"
+    rows.append(("baseline_short_gap_collisions", "Baseline collides at short gaps", text, verdict, float(len(hits)), np.nan, np.nan))
+    sb = slowing_before(frame, rng)
     rows.append(
         (
+            "slows_before_walk",
             "B-MPC slows before the pedestrian walks",
-            f"mean (first a < -0.5 m/s^2) - walk start = {m:+.2f} [{lo:+.2f}, {hi:+.2f}] s over {len(lead)} crossings",
-            _verdict(-1, lo, hi),
+            f"{100 * sb['share']:.0f} % [{100 * sb['lo']:.0f}, {100 * sb['hi']:.0f}] of {sb['n']} crossings slow before the walk; "
+            f"median lead {sb['median']:+.2f} s over the {sb['n_slowing']} that slow",
+            slows_before_verdict(sb["lo"], sb["hi"], sb["median"]),
+            sb["share"],
+            sb["lo"],
+            sb["hi"],
         )
     )
-    return pd.DataFrame(rows, columns=["claim", "ours", "verdict"])
+    return pd.DataFrame(rows, columns=["key", "claim", "ours", "verdict", "estimate", "lo", "hi"])
 
 
 def _fmt(v, digits: int = 3) -> str:
@@ -180,7 +216,7 @@ def table4_display(t4: pd.DataFrame) -> pd.DataFrame:
     out = pd.DataFrame(
         {
             "group": t4["group"],
-            "metric": t4["metric"] + " [" + t4["unit"] + "]",
+            "metric": [f"{LABELS.get(m, m)} [{u}]" for m, u in zip(t4["metric"], t4["unit"], strict=True)],
             "B-MPC": [ci(*r) for r in t4[["bmpc_mean", "bmpc_lo", "bmpc_hi"]].to_numpy()],
             "baseline": [ci(*r) for r in t4[["baseline_mean", "baseline_lo", "baseline_hi"]].to_numpy()],
             "B-MPC - baseline (paired)": [ci(*r) for r in t4[["diff_mean", "diff_lo", "diff_hi"]].to_numpy()],

@@ -27,7 +27,6 @@ import numpy as np
 
 from bmpc.config import Config
 from bmpc.control import BMPC, BaselineFSM, EgoState, Plan
-from bmpc.control.collision import windows
 from bmpc.control.handbuilt import ClarabelFloor, HandBuiltQP
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.sim.episode import run_episode
@@ -71,7 +70,7 @@ def _stats(seconds: list[float], qps: list[int] | None = None) -> dict:
 
 def _floor_qps(ctrl: BMPC, step: Step):
     """The QPs side-fixed solves for this step (the same candidates, the same escalation)."""
-    wins = windows(ctrl.config, step.obstacles)
+    wins = ctrl.windows(step.obstacles)
     lead = ctrl.lead_bounds(step.leader)
     for hard in (False, True):
         yield [qp for _, qp in ctrl.side_candidates(step.ego, step.obstacles, wins, lead, hard)]

@@ -30,6 +30,17 @@ def _f(default: float, lo: float | None = None, hi: float | None = None, doc: st
     return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
 
 
+def _choice(default: str, choices: tuple[str, ...], doc: str = "") -> Any:
+    """A named choice: one string of a fixed set."""
+    assert default in choices
+    return field(default=default, metadata={"choices": choices, "doc": doc})
+
+
+def _switch(default: bool, doc: str = "") -> Any:
+    """A switch: true or false."""
+    return field(default=default, metadata={"switch": True, "doc": doc})
+
+
 @dataclass(frozen=True)
 class Road:
     lane_center_y: float = _f(-1.75, -10, 10, "centre line of the AV lane [m]")
@@ -75,7 +86,7 @@ class Vehicle:
     j_min_hard: float = _f(-10.0, -100, 0, "hard jerk bound, lower [m/s^3]")
     j_max_hard: float = _f(10.0, 0, 100, "hard jerk bound, upper [m/s^3]")
     standstill_gap: float = _f(2.0, 0.0, 50.0, "bumper-to-bumper gap kept to the AV ahead at standstill [m]")
-    headway_s: float = _f(1.0, 0.0, 5.0, "time headway kept to the AV ahead (planned speed times this) [s]")
+    # The time headway to the AV ahead is traffic.min_time_gap (Table II t_min), one value for both controllers.
 
 
 @dataclass(frozen=True)
@@ -98,7 +109,12 @@ class MPC:
     scale_du: float = _f(1.0, 1e-3, 1e3, "s_du: scale of the per-step change of acceleration [m/s^2]")
     scale_a: float = _f(1.0, 1e-3, 1e3, "s_a: acceleration scale [m/s^2]")
     scale_v: float = _f(0.5, 1e-3, 1e3, "s_v: speed scale [m/s]")
-    max_side_combinations: int = _f(16, 1, 1024, "side-fixed mode refuses more combinations [-]")
+    terminal_target: str = _choice(
+        "moving",
+        ("moving", "fixed"),
+        "r_N: 'moving' = x_0 - v_ref N dt (where driving at the limit takes the AV), 'fixed' = the paper's P_ref x",
+    )
+    max_side_combinations: int = _f(16, 1, 1024, "side-fixed: windows are merged until at most this many combinations [-]")
     mi_gap: float = _f(1e-4, 0, 1, "mixed-integer: SCIP limits/gap [-]")
     mi_node_limit: int = _f(1000, 1, 10**9, "mixed-integer: SCIP limits/nodes (bounds its time, not the clock) [-]")
     inactive_bound: float = _f(1e4, 1e3, 1e7, "stand-in for an absent position bound in the QP [m]")
@@ -153,7 +169,18 @@ class Predictor:
     cross_vy: float = _f(0.3, 0.05, 2, "lateral speed above which a pedestrian off their path crosses [m/s]")
     cross_offset: float = _f(0.1, 0.01, 2, "lateral offset from the sidewalk path that starts a crossing [m]")
     commit_time: float = _f(0.3, 0.1, 10, "a still pedestrian this long into a gap has rejected it [s]")
-    mode_threshold: float = _f(0.5, 0, 1, "tau (p_thres): modes at least this probable are obstacles [-]")
+    mode_rule: str = _choice(
+        "risk-budget",
+        ("risk-budget", "threshold"),
+        "which modes become obstacles: 'risk-budget' (the most probable until at most risk_budget is left out) or 'threshold'",
+    )
+    risk_budget: float = _f(0.0, 0, 1, "epsilon: probability of the modes left out, at most; 0 = every mode (the paper) [-]")
+    mode_threshold: float = _f(0.5, 0, 1, "tau, with mode_rule = 'threshold': modes at least this probable are obstacles [-]")
+    rectangle_growth: str = _choice(
+        "along",
+        ("along", "isotropic"),
+        "mode uncertainty growth: 'along' the walking direction (speed_sd_along, speed_sd_cross) or 'isotropic' (speed_sd_along both ways)",
+    )
     default_speed: float = _f(1.25, 0.1, 3, "walking speed assumed before any is observed [m/s]")
 
 
@@ -163,7 +190,12 @@ class Traffic:
     spawn_speed_max: float = _f(16.0, 0, 50, "Table II spawn speed, upper [m/s]")
     spawn_gap_min: float = _f(1.0, 0, 100, "Table II t_spawn, lower [s]")
     spawn_gap_max: float = _f(8.0, 0, 100, "Table II t_spawn, upper [s]")
-    min_time_gap: float = _f(2.0, 0, 100, "Table II t_min: spawn held until this long after the last [s]")
+    min_time_gap: float = _f(2.0, 0, 100, "Table II t_min, minimum time gap between AVs: both controllers' car-following headway [s]")
+    t_min_role: str = _choice(
+        "headway",
+        ("headway", "spawn-clamp"),
+        "'headway': spawn gaps unclamped, t_min only the headway; 'spawn-clamp': also every spawn gap >= t_min (the old reading)",
+    )
     x_spawn: float = _f(150.0, 10, 1000, "AVs appear here: > 16 m/s x 8 s, so the next AV is seen when a gap starts [m]")
 
 
@@ -202,6 +234,15 @@ def config_hash(cfg: Config) -> str:
 
 
 def _coerce(path: str, f: dataclasses.Field, value: Any) -> Any:
+    if "choices" in f.metadata:
+        choices = f.metadata["choices"]
+        if not isinstance(value, str) or value not in choices:
+            raise ConfigError(f"config key '{path}': expected one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+        return value
+    if f.metadata.get("switch"):
+        if not isinstance(value, bool):
+            raise ConfigError(f"config key '{path}': expected true or false, got {value!r}")
+        return value
     kind = f.type if isinstance(f.type, type) else {"float": float, "int": int}.get(str(f.type))
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"config key '{path}': expected a number, got {value!r}")
@@ -285,7 +326,10 @@ def parse_override(text: str) -> tuple[str, Any]:
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
-        raise ConfigError(f"override '{text}': '{raw}' is not a number") from None
+        raw = raw.strip()
+        if raw and all(ch.isalnum() or ch in "-_" for ch in raw):  # a bare name: a named choice
+            return key.strip(), raw
+        raise ConfigError(f"override '{text}': '{raw}' is not a number, a boolean or a name") from None
     return key.strip(), value
 
 

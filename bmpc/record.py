@@ -17,9 +17,12 @@ Timeline ``sim_time`` (seconds since the pedestrian appeared). Entities:
 | ``world/avs/<id>`` | Boxes2D | AV footprint and, as a second box, its uncertainty box |
 | ``pedestrian/true`` | AnyValues | x, y, vx, vy, state |
 | ``pedestrian/estimate`` | AnyValues | x, y, vx, vy, state, p_cross, gap_p |
-| ``avs/<id>`` | AnyValues | x, v, a, jerk, status, controller_state, sides, cost, solve_time_s, iterations, spawn_t, arrival_t |
+| ``avs/<id>`` | AnyValues | x v a jerk status controller_state sides cost solve_time_s iterations windows combinations spawn_t arrival_t |
 | ``plots/{speed,accel,solve_time_ms}/<id>`` | Scalars | time series for the viewer |
-| ``events/<kind>`` | TextLog + AnyValues | gap_start, decision, walk_predicted, collision, fallback (av, value) |
+| ``events/<kind>`` | TextLog + AnyValues | gap_start, decision, walk_predicted, collision, fallback, av_overlap (av, value) |
+
+``windows``: active windows of the step before merging; ``combinations``: side combinations solved
+for after merging (``bmpc.control.collision.merge``); both 0 for the baseline.
 
 Recording ids are deterministic (``<controller>-<seed>-<index>``); Rerun's row ids carry wall-clock
 time, so two runs with the same seed give recordings with identical *content* (what ``read``
@@ -57,8 +60,8 @@ PED_EST = "pedestrian/estimate"
 AVS = "avs"
 PLOTS = "plots"
 EVENTS = "events"
-EVENT_KINDS = ("gap_start", "decision", "walk_predicted", "collision", "fallback")
-AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations")
+EVENT_KINDS = ("gap_start", "decision", "walk_predicted", "collision", "fallback", "av_overlap")
+AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations", "windows", "combinations")
 # Rerun keys AnyValues components by name across entities: the controller's state gets its own name.
 AV_STATE_FIELD = "controller_state"
 

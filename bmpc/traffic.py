@@ -1,10 +1,17 @@
 """The stream of AVs of Section IV-A: spawn times and speeds (Table II).
 
 Spawns are drawn as (time gap ~ U(t_spawn), speed ~ U(spawn speed)) pairs in a fixed order from the
-stream's own generator, so two controllers driven by the same seed meet the same traffic. A spawn
-is held until it is at least ``t_min`` after the previous one *and* the previous AV is at least
-``v * t_min + L`` beyond the spawn point. Before t = 0 the stream is rolled forward at constant
-speeds so that the road between the spawn point and the crosswalk is already populated.
+stream's own generator, so two controllers driven by the same seed meet the same traffic.
+
+Table II calls t_min = 2 s the "minimum time gap between vehicles to avoid collision": a headway
+between AVs. Both controllers keep it as their car-following headway (spacing to the AV ahead at
+least L + standstill gap + t_min v). A drawn spawn gap is not clamped (``traffic.t_min_role =
+"headway"``, default); a spawn is only *held* while the new AV, appearing at x_spawn with its drawn
+speed, could not keep that headway to the rearmost AV with comfortable braking (``can_follow``).
+``t_min_role = "spawn-clamp"`` also clamps every drawn gap to at least t_min (the reading of an
+earlier version). Before t = 0 the stream is rolled forward at constant speeds so that the road
+between the spawn point and the crosswalk is already populated; there the hold also keeps the
+headway at t = 0 (nobody brakes in the preroll).
 """
 
 from __future__ import annotations
@@ -22,6 +29,24 @@ class Spawn:
     v: float  # [m/s]
 
 
+def required_spacing(cfg: Config, v_follower: float) -> float:
+    """Centre-to-centre spacing the car-following headway asks of a follower at this speed [m]."""
+    return cfg.vehicle.length + cfg.vehicle.standstill_gap + cfg.traffic.min_time_gap * v_follower
+
+
+def can_follow(cfg: Config, spacing: float, v_follower: float, v_leader: float) -> bool:
+    """Can a follower ``spacing`` behind a leader keep the headway by braking comfortably?
+
+    With the follower braking at b = -a_min_comf until it has the leader's speed, the slack
+    g = spacing - (L + s_0 + h v_f) changes at rate h b - (v_f - v_l): it falls only while the
+    closing speed exceeds h b, by (v_f - v_l - h b)^2 / (2 b) at most. So the headway can be kept
+    iff g >= max(v_f - v_l - h b, 0)^2 / (2 b)."""
+    b = -cfg.vehicle.a_min_comf
+    slack = spacing - required_spacing(cfg, v_follower)
+    excess = max(v_follower - v_leader - cfg.traffic.min_time_gap * b, 0.0)
+    return slack >= excess**2 / (2 * b) - 1e-9
+
+
 class TrafficStream:
     def __init__(self, cfg: Config, rng: np.random.Generator) -> None:
         self._cfg = cfg
@@ -34,8 +59,10 @@ class TrafficStream:
         t_next = t + gap
         last: tuple[float, float] | None = None  # (spawn time, speed) of the previous AV
         while True:
-            if last is not None:  # hold until the previous AV is far enough ahead
-                t_next = max(t_next, last[0] + (speed * tr.min_time_gap + cfg.vehicle.length) / last[1])
+            if last is not None:  # hold until the headway holds at the spawn and, at constant speeds, at t = 0
+                t_last, v_last = last
+                need = required_spacing(cfg, speed)
+                t_next = max(t_next, t_last + need / max(v_last, 1e-6), (need + v_last * t_last) / max(speed, 1e-6))
             if t_next > 0:
                 break
             self._initial.append(Spawn(tr.x_spawn - speed * (0.0 - t_next), speed))
@@ -47,21 +74,22 @@ class TrafficStream:
 
     def _draw(self) -> tuple[float, float]:
         tr = self._cfg.traffic
-        gap = max(self._rng.uniform(tr.spawn_gap_min, tr.spawn_gap_max), tr.min_time_gap)
+        gap = self._rng.uniform(tr.spawn_gap_min, tr.spawn_gap_max)
+        if tr.t_min_role == "spawn-clamp":
+            gap = max(gap, tr.min_time_gap)
         return gap, self._rng.uniform(tr.spawn_speed_min, tr.spawn_speed_max)
 
     def initial(self) -> list[Spawn]:
         """AVs on the road at t = 0, front-most (lowest x) first."""
         return list(self._initial)
 
-    def poll(self, t: float, last_x: float | None) -> Spawn | None:
-        """The AV that spawns at time ``t``, if any; ``last_x`` is the rearmost AV's position."""
+    def poll(self, t: float, last: tuple[float, float] | None) -> Spawn | None:
+        """The AV that spawns at time ``t``, if any; ``last`` is the rearmost AV's (x, v)."""
         cfg = self._cfg
         if t + 1e-9 < self._next_time:
             return None
-        need = self._next_speed * cfg.traffic.min_time_gap + cfg.vehicle.length
-        if last_x is not None and cfg.traffic.x_spawn - last_x < need:
-            return None  # held: the previous AV is still too close
+        if last is not None and not can_follow(cfg, cfg.traffic.x_spawn - last[0], self._next_speed, last[1]):
+            return None  # held: the new AV could not keep the headway
         spawn = Spawn(cfg.traffic.x_spawn, self._next_speed)
         gap, self._next_speed = self._draw()
         self._next_time = t + gap

@@ -200,6 +200,65 @@ def simulate_cmd(
     )
 
 
+@app.command("sweep")
+def sweep_cmd(
+    vary: Annotated[list[str], typer.Option("--vary", help="KEY=V1,V2,...: a config key and at least two values (repeatable).")],
+    n: Annotated[int, typer.Option("--n", min=1, help="Pedestrians (episodes) per controller and setting.")] = 200,
+    each: Annotated[bool, typer.Option("--each", help="One key at a time (the others at their defaults), not every combination.")] = False,
+    seed: Annotated[int, typer.Option(min=0, help="Base seed: the same episodes in every setting.")] = 0,
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder: one run folder per setting, and sweep.{csv,md,png}.")] = Path(
+        "runs/sweep"
+    ),
+    model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Worker processes of the embedded Dask cluster [default: one per core].")
+    ] = None,
+    scheduler: Annotated[str | None, typer.Option(help="Use an existing Dask scheduler instead, e.g. tcp://HOST:8786.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Finish a sweep in --out: only the missing episodes run.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Run the same seeded episodes for every setting of the varied keys; tabulate each claim per setting."""
+    import os
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from bmpc.sweep import SWEEP_CSV, SWEEP_MD, SWEEP_PNG, parse_vary, run_sweep, settings
+
+    overrides = dict(parse_override(s) for s in set_ or [])
+    load_config(config, overrides)  # the base configuration must be valid on its own
+    chosen = settings(config, overrides, parse_vary(vary), each)
+    k = workers if workers is not None else (os.cpu_count() or 1)
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
+    with Progress(*columns, console=out, transient=False) as progress:
+        sweep_bar = progress.add_task("settings", total=len(chosen))
+        bar = progress.add_task("episodes", total=None)
+
+        def on_setting(i: int, s) -> None:
+            progress.update(sweep_bar, completed=i, description=f"setting {i + 1}/{len(chosen)}: {s.label}")
+            progress.reset(bar)
+
+        def on_result(res: dict, stats, total: int) -> None:
+            progress.update(bar, total=total, completed=stats.done)
+
+        try:
+            table = run_sweep(chosen, model, out_dir, n, seed, k, scheduler, resume, on_setting, on_result)
+        except KeyboardInterrupt:
+            progress.stop()
+            print(f"interrupted: finished episodes are kept in {out_dir}; run again with --resume", file=sys.stderr)
+            raise typer.Exit(130) from None
+        progress.update(sweep_bar, completed=len(chosen))
+    keys = [c[: -len("_verdict")] for c in table.columns if c.endswith("_verdict")]
+    mark = {"reproduced": "R", "contradicted": "C", "inconclusive": "I"}
+    print_table(
+        "Verdicts per setting (R reproduced, C contradicted, I inconclusive)",
+        ["setting", *[str(i + 1) for i in range(len(keys))]],
+        [[r["setting"], *[mark.get(r[f"{k}_verdict"], "?") for k in keys]] for _, r in table.iterrows()],
+    )
+    out.print("claims: " + ", ".join(f"{i + 1} {k}" for i, k in enumerate(keys)))
+    out.print(f"wrote {out_dir / SWEEP_CSV}, {out_dir / SWEEP_MD}, {out_dir / SWEEP_PNG}")
+
+
 @app.command("bench")
 def bench_cmd(
     model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
@@ -261,7 +320,8 @@ def report_cmd(
     )
     t4 = rep.table4_text
     print_table("Table IV: mean [95 % CI]", list(t4.columns), t4.values.tolist())
-    print_table("Claims of Section V", list(rep.claims.columns), rep.claims.values.tolist())
+    shown = rep.claims[["claim", "ours", "verdict"]]
+    print_table("Claims of Section V", list(shown.columns), shown.values.tolist())
     skipped = f", {len(rep.skipped)} skipped" if rep.skipped else ""
     out.print(f"read {rep.n_files} recordings in {rep.read_s:.1f} s{skipped}; wrote {Path(run_dir) / 'report'}/")
 

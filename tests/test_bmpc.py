@@ -170,15 +170,30 @@ def test_follows_the_leader(cfg, ctrl):
     plan = ctrl.plan(EgoState(45.0, 15.0, 0.0), leader=leader)
     assert plan.status == "optimal"
     veh = cfg.vehicle
-    gap = plan.x[1:] - veh.headway_s * plan.v[1:] - leader
+    gap = plan.x[1:] - cfg.traffic.min_time_gap * plan.v[1:] - leader
     assert (gap >= veh.length + veh.standstill_gap - 1e-6).all()
     assert plan.accel < 0
 
 
-def test_too_many_windows_suggests_mixed_integer(cfg, ctrl):
+def test_many_windows_are_merged_not_refused(cfg, ctrl):
+    """Five crossings far apart: 32 combinations, merged down to at most 16; the plan still clears all."""
     obs = [crossing_rect(cfg, -10.0 * i, -4.0, 1.25) for i in range(5)]
-    with pytest.raises(ValueError, match="mixed-integer"):
-        ctrl.plan(EgoState(50.0, 15.0, 0.0), obs)
+    ego = EgoState(50.0, 15.0, 0.0)
+    plan = ctrl.plan(ego, obs)
+    assert plan.windows == 5 and 1 < plan.combinations <= cfg.mpc.max_side_combinations
+    assert plan.status in ("optimal", "optimal-hard")
+    check_plan(cfg, ego, plan, obs)
+
+
+def test_windows_of_one_crosswalk_share_a_side_exactly(cfg):
+    """Modes of one crosswalk overlapping in time are joined (no feasible plan lost); far ones are not."""
+    from bmpc.control.collision import merge
+
+    same = [crossing_rect(cfg, 0.0, -4.0, 1.25), crossing_rect(cfg, 0.3, -4.5, 1.0)]
+    apart = [crossing_rect(cfg, 0.0, -4.0, 1.25), crossing_rect(cfg, -30.0, -4.0, 1.25)]
+    assert len(merge(cfg, same, windows(cfg, same), 1024)) == 1
+    assert len(merge(cfg, apart, windows(cfg, apart), 1024)) == 2
+    assert len(merge(cfg, apart, windows(cfg, apart), 2)) == 1  # over the limit: joined, conservatively
 
 
 def test_mixed_integer_agrees_with_side_fixed(cfg, ctrl):

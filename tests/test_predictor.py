@@ -50,7 +50,7 @@ def test_modes_shapes_and_probabilities(cfg, model):
         assert (m.rects[:, 0] <= m.rects[:, 1]).all() and (m.rects[:, 2] <= m.rects[:, 3]).all()
     assert 0.0 <= p.p_cross <= 1.0
     assert abs(p.p_cross - (1 - p.modes[0].probability)) < 1e-9
-    assert len(p.retained(cfg.predictor.mode_threshold)) >= 1
+    assert len(p.retained(cfg.predictor)) >= 1
     # the keep mode stands still: row k is t + (k+1) dt, centred on the pedestrian
     np.testing.assert_allclose(p.modes[0].mean[:, 0], 0.0, atol=0.05)
 

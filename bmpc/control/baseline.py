@@ -62,7 +62,7 @@ class BaselineFSM:
         if lead is not None:
             v_lead = max((lead[0] - lead[1]) / dt, 0.0)
             spacing = ego.x - (lead[0] + dt * v_lead)  # lead[0] is at t + dt; the leader drives toward -x
-            desired = veh.length + veh.standstill_gap + veh.headway_s * ego.v
+            desired = veh.length + veh.standstill_gap + cfg.traffic.min_time_gap * ego.v
             target = min(target, b.gap_gain * (spacing - desired) + b.rel_speed_gain * (v_lead - ego.v))
         if self.state == "hard-stop":
             lo, hi = veh.j_min_hard, veh.j_max_hard

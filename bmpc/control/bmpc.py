@@ -22,11 +22,12 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from bmpc.config import Config
-from bmpc.control.collision import Window, reachable, side_bounds, windows
+from bmpc.control.collision import Window, merge, reachable, side_bounds, windows
 from bmpc.control.qp import FastQP, Model, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, no_reverse, rollout, validate
 
@@ -46,10 +47,12 @@ class BMPC:
 
     # -- helpers --------------------------------------------------------------------------------
     def target(self, x0: float) -> float:
-        """r_N: where driving at v_ref toward P_ref takes the AV by the end of the horizon.
-
-        Not clipped at P_ref: AVs leave the road there, they do not stop there."""
+        """r_N. ``mpc.terminal_target = "moving"`` (default): where driving at v_ref toward P_ref
+        takes the AV by the end of the horizon, not clipped at P_ref (AVs leave the road there, they
+        do not stop there); ``"fixed"``: P_ref's x itself, as the paper writes J_target."""
         cfg = self.config
+        if cfg.mpc.terminal_target == "fixed":
+            return cfg.road.destination_x
         return x0 - cfg.vehicle.v_ref * cfg.horizon_s
 
     def lead_bounds(self, leader: np.ndarray | None) -> np.ndarray:
@@ -99,11 +102,10 @@ class BMPC:
         t0 = time.perf_counter()
         ego, obs, lead, _ = validate(self.config, ego, obstacles, leader, pedestrians)
         wins = windows(self.config, obs)
-        if self.mode == "side-fixed" and 2 ** len(wins) > self.config.mpc.max_side_combinations:
-            raise ValueError(
-                f"{2 ** len(wins)} side combinations ({len(wins)} windows) exceed mpc.max_side_combinations = "
-                f"{self.config.mpc.max_side_combinations}; use mode='mixed-integer' for this many obstacles"
-            )
+        n_windows = len(wins)
+        if self.mode == "side-fixed":
+            wins = merge(self.config, obs, wins, self.config.mpc.max_side_combinations)
+        counts = (n_windows, 2 ** len(wins))
         lead_lo = self.lead_bounds(lead)
         iterations = qps = 0
         for hard in (False, True):
@@ -116,8 +118,15 @@ class BMPC:
             iterations += it
             qps += nq
             if best is not None:
-                return self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps)
-        return self._fallback(ego, len(obs), "infeasible within the hard bounds", t0, iterations, qps)
+                return replace(
+                    self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps), windows=counts[0], combinations=counts[1]
+                )
+        plan = self._fallback(ego, len(obs), "infeasible within the hard bounds", t0, iterations, qps)
+        return replace(plan, windows=counts[0], combinations=counts[1])
+
+    def windows(self, obs: list[np.ndarray]) -> list[Window]:
+        """The windows side-fixed mode assigns sides to (merged, see ``collision.merge``)."""
+        return merge(self.config, obs, windows(self.config, obs), self.config.mpc.max_side_combinations)
 
     def side_candidates(self, ego, obs, wins: list[Window], lead_lo, hard: bool) -> list[tuple[tuple[str, ...], QPInput]]:
         """Every side combination that is not provably infeasible, with its QP (no window: one QP)."""
@@ -147,8 +156,9 @@ class BMPC:
         cfg = self.config
         per_obstacle = ["none"] * len(obs)
         for w, side in zip(wins, sides, strict=True):
-            if per_obstacle[w.obstacle] == "none" or side == "yield":
-                per_obstacle[w.obstacle] = side
+            for i in w.obstacles:
+                if per_obstacle[i] == "none" or side == "yield":
+                    per_obstacle[i] = side
         a = res.a.copy()
         a[0] = no_reverse(ego.v, a[0], cfg.dt)
         x, v = res.x.copy(), res.v.copy()

@@ -8,10 +8,21 @@ maximal run of consecutive active rows; each window gets one side:
 - "pass":  the AV is beyond,    x_{k+1} + L/2 + dx_v <= x_min,k.
 
 (dx_v, dy_v: the AV's own position uncertainty, the set V of Fig. 4.)
+
+With every predicted mode an obstacle (risk budget 0), windows multiply: one per cross mode.
+Side-fixed mode solves one QP per combination of sides, so ``merge`` first joins windows that must
+share a side (both active at a common row with x-ranges so close that "pass one, yield to the other"
+asks x >= x_max + r and x <= x_min - r at once: the modes of one pedestrian all cover the same
+crosswalk, so this is the usual case, and nothing feasible is lost), then, while more than
+``mpc.max_side_combinations`` remain, joins the two windows nearest in time. A joined window takes
+one side for all its parts: every constraint still holds (safe), but a combination such as "pass
+the first crossing, yield to a later one" is no longer offered (conservative; the mixed-integer
+mode has no such limit).
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,8 +32,21 @@ from bmpc.config import Config
 
 @dataclass(frozen=True)
 class Window:
-    obstacle: int
-    rows: np.ndarray  # indices k of the active rows
+    """One side choice: the active rows of one or more obstacles (``parts``: (obstacle, rows))."""
+
+    parts: tuple[tuple[int, np.ndarray], ...]
+
+    @property
+    def obstacles(self) -> tuple[int, ...]:
+        return tuple(i for i, _ in self.parts)
+
+    @property
+    def first(self) -> int:
+        return min(int(r[0]) for _, r in self.parts)
+
+    @property
+    def last(self) -> int:
+        return max(int(r[-1]) for _, r in self.parts)
 
 
 def active_rows(cfg: Config, rect: np.ndarray) -> np.ndarray:
@@ -39,7 +63,47 @@ def windows(cfg: Config, obstacles: list[np.ndarray]) -> list[Window]:
             continue
         edges = np.diff(np.r_[0, act.astype(int), 0])
         for start, stop in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True):
-            out.append(Window(i, np.arange(start, stop)))
+            out.append(Window(((i, np.arange(start, stop)),)))
+    return out
+
+
+def _join(a: Window, b: Window) -> Window:
+    return Window(a.parts + b.parts)
+
+
+def must_share_side(cfg: Config, obstacles: list[np.ndarray], a: Window, b: Window) -> bool:
+    """True when no plan can pass one window and yield to the other: at some row both are active,
+    and their x-ranges are within 2 (L/2 + dx_v) of each other, so "pass a, yield to b" asks
+    x >= x_max,b + r and x <= x_min,a - r at once (and symmetrically)."""
+    r2 = 2 * (cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty)
+    for i, rows_i in a.parts:
+        for j, rows_j in b.parts:
+            common = np.intersect1d(rows_i, rows_j, assume_unique=True)
+            if len(common) == 0:
+                continue
+            ri, rj = obstacles[i][common], obstacles[j][common]
+            if ((rj[:, 1] + r2 > ri[:, 0]) & (ri[:, 1] + r2 > rj[:, 0])).any():
+                return True
+    return False
+
+
+def merge(cfg: Config, obstacles: list[np.ndarray], wins: list[Window], max_combinations: int) -> list[Window]:
+    """Windows that must share a side joined (exact), then the two nearest in time joined until
+    2^len <= max_combinations (conservative); see the module docstring."""
+    out = sorted(wins, key=lambda w: (w.first, w.last))
+    joined = True
+    while joined:
+        joined = False
+        for i, j in itertools.combinations(range(len(out)), 2):
+            if must_share_side(cfg, obstacles, out[i], out[j]):
+                out[i] = _join(out[i], out[j])
+                del out[j]
+                joined = True
+                break
+    out.sort(key=lambda w: (w.first, w.last))
+    while len(out) > 1 and 2 ** len(out) > max_combinations:
+        i = int(np.argmin([b.first - a.last for a, b in itertools.pairwise(out)]))
+        out[i : i + 2] = [_join(out[i], out[i + 1])]
     return out
 
 
@@ -51,11 +115,12 @@ def side_bounds(
     reach = cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty
     lo, hi = np.full(n, -big), np.full(n, big)
     for w, side in zip(wins, sides, strict=True):
-        rect = obstacles[w.obstacle]
-        if side == "yield":
-            lo[w.rows] = np.maximum(lo[w.rows], rect[w.rows, 1] + reach)
-        else:
-            hi[w.rows] = np.minimum(hi[w.rows], rect[w.rows, 0] - reach)
+        for i, rows in w.parts:
+            rect = obstacles[i]
+            if side == "yield":
+                lo[rows] = np.maximum(lo[rows], rect[rows, 1] + reach)
+            else:
+                hi[rows] = np.minimum(hi[rows], rect[rows, 0] - reach)
     return lo, hi
 
 

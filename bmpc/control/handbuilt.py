@@ -20,7 +20,7 @@ from bmpc.control.qp import QPInput, qp_variant
 class HandBuiltQP:
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
-        n, dt, veh, w = cfg.horizon_steps, cfg.dt, cfg.vehicle, cfg.mpc
+        n, dt, _veh, w = cfg.horizon_steps, cfg.dt, cfg.vehicle, cfg.mpc
         self.n = n
         nx, nv = n + 1, n + 1
         self.ix, self.iv, self.ia = 0, nx, nx + nv
@@ -66,7 +66,7 @@ class HandBuiltQP:
             row({ix + k + 1: 1.0})
         self.r_lead = len(rows)
         for k in range(n):
-            row({ix + k + 1: 1.0, iv + k + 1: -veh.headway_s})
+            row({ix + k + 1: 1.0, iv + k + 1: -cfg.traffic.min_time_gap})
         A = sp.lil_array((len(rows), self.nz))
         for r, entries in enumerate(rows):
             for c, value in entries.items():

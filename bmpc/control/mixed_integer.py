@@ -83,7 +83,8 @@ def _window_sides(cfg, obs, per_obstacle: list[str]) -> tuple[str, ...]:
     side_of: dict[int, str] = {}
     out = []
     for w in windows(cfg, obs):
-        if w.obstacle not in side_of:
-            side_of[w.obstacle] = next(it)
-        out.append(side_of[w.obstacle])
+        (i,) = w.obstacles  # unmerged: one obstacle each
+        if i not in side_of:
+            side_of[i] = next(it)
+        out.append(side_of[i])
     return tuple(out)

@@ -107,7 +107,7 @@ class Model:
         if positions:
             self.constraints += [x[1:] >= self.p_lo, x[1:] <= self.p_hi]
         if leader:
-            self.constraints.append(x[1:] - veh.headway_s * v[1:] >= self.p_lead)
+            self.constraints.append(x[1:] - cfg.traffic.min_time_gap * v[1:] >= self.p_lead)
         # Eq. (3), each square expanded so that cvxpy sees quadratic forms of whole variables (no
         # auxiliary variables: half the QP's size). The terms constant in the decision variables
         # (w_t (r/s_x)^2, w_j (a_prev/s_du)^2, w_s N (v_ref/s_v)^2) are added by ``constant``.

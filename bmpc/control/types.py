@@ -45,6 +45,8 @@ class Plan:
     solve_time_s: float = 0.0
     iterations: int = 0
     qps: int = field(default=0, compare=False)  # QPs solved (for the benchmark)
+    windows: int = field(default=0, compare=False)  # active windows before merging (B-MPC)
+    combinations: int = field(default=0, compare=False)  # side combinations after merging (B-MPC)
 
 
 class Controller(Protocol):

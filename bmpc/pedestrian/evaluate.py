@@ -28,7 +28,6 @@ def _inside(rect: np.ndarray, p: np.ndarray) -> bool:
 
 def evaluate_sessions(cfg: Config, model: GapModel, traj: pd.DataFrame, rng: np.random.Generator) -> tuple[pd.DataFrame, list[float]]:
     """Per (session, horizon, predictor) sums; also the wall time of every hybrid ``update`` [s]."""
-    tau = cfg.predictor.mode_threshold
     ks = [round(h / cfg.dt) - 1 for h in HORIZONS_S]
     records, call_times = [], []
     for session, g in traj.groupby("session", sort=True):
@@ -43,7 +42,7 @@ def evaluate_sessions(cfg: Config, model: GapModel, traj: pd.DataFrame, rng: np.
             pred = hybrid.update(ts[i], obs[i], np.asarray(av_id[i]), np.asarray(av_x[i], dtype=float), np.asarray(av_v[i], dtype=float))
             call_times.append(time.perf_counter() - t0)
             cv_mean, cv_rects = cv.update(obs[i])
-            kept, best = pred.retained(tau), pred.most_probable(tau)
+            kept, best = pred.retained(cfg.predictor), pred.most_probable()
             for h, k in zip(HORIZONS_S, ks, strict=True):
                 j = i + k + 1
                 if j >= len(g):

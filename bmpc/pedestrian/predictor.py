@@ -32,8 +32,16 @@ and the AVs (id, centre x, speed). The predictor
    lane within a few seconds. The rectangle is mean +- k sigma + half the body size
    (k = ``predictor.k_sigma``).
 
-Consumers keep the modes whose probability is at least tau (``mode_threshold``); when none reaches
-tau, the most probable mode is kept, so there is always at least one obstacle.
+Which modes become obstacles (``Prediction.retained``, by ``predictor.mode_rule``):
+
+- ``"risk-budget"`` (default): the most probable modes are kept until the probability of the modes
+  left out is at most epsilon (``risk_budget``). With epsilon = 0 every mode is kept: the paper's
+  "AVs assume that all pedestrians approaching the crosswalk have the intention of crossing the
+  street until they walk past the crosswalk and out of the decision zone".
+- ``"threshold"``: the modes whose probability is at least tau (``mode_threshold``); when none
+  reaches tau, the most probable mode. Not in the paper; kept for comparison.
+
+Either way at least one mode is kept.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from bmpc.config import Config
+from bmpc.config import Predictor as PredictorConfig
 from bmpc.pedestrian.features import SpeedWindow, feature_vector
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.pedestrian.gaps import GapTracker, gap_duration
@@ -125,12 +134,22 @@ class Prediction:
     gap_started: bool  # a gap started in the decision zone at this step
     modes: tuple[Mode, ...]
 
-    def retained(self, tau: float) -> tuple[Mode, ...]:
-        kept = tuple(m for m in self.modes if m.probability >= tau)
-        return kept or (max(self.modes, key=lambda m: m.probability),)
+    def retained(self, rule: PredictorConfig) -> tuple[Mode, ...]:
+        """The modes that become obstacles under ``rule`` (see the module docstring), in mode order."""
+        if rule.mode_rule == "threshold":
+            kept = tuple(m for m in self.modes if m.probability >= rule.mode_threshold)
+            return kept or (max(self.modes, key=lambda m: m.probability),)
+        order = sorted(range(len(self.modes)), key=lambda i: -self.modes[i].probability)  # stable: ties in mode order
+        chosen, left_out = set(), 1.0
+        for i in order:
+            if chosen and left_out <= rule.risk_budget + 1e-12:
+                break
+            chosen.add(i)
+            left_out -= self.modes[i].probability
+        return tuple(m for i, m in enumerate(self.modes) if i in chosen)
 
-    def most_probable(self, tau: float) -> Mode:
-        return max(self.retained(tau), key=lambda m: m.probability)
+    def most_probable(self) -> Mode:
+        return max(self.modes, key=lambda m: m.probability)
 
 
 class Predictor:
@@ -245,8 +264,11 @@ class Predictor:
         t2 = self._steps**2
         along_x = (states == int(State.APPROACH)) | (states == int(State.WALK_AWAY))
         crossing = states == int(State.CROSS)
-        sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
-        sy = np.where(crossing, p.speed_sd_along, np.where(along_x, p.speed_sd_cross, p.speed_sd_wait))
+        if p.rectangle_growth == "isotropic":  # as a plain CV filter: the walking speed's uncertainty both ways
+            sx = sy = np.where(along_x | crossing, p.speed_sd_along, p.speed_sd_wait)
+        else:
+            sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
+            sy = np.where(crossing, p.speed_sd_along, np.where(along_x, p.speed_sd_cross, p.speed_sd_wait))
         cov = np.repeat(self._tracker.kf.P[None, :2, :2], len(states), axis=0)
         cov[:, 0, 0] += t2 * sx**2
         cov[:, 1, 1] += t2 * sy**2

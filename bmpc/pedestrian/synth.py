@@ -78,7 +78,7 @@ def run_session(cfg: Config, seed: int, index: int, rows: dict[str, list], decis
         xs = [x - cfg.dt * v for x, v in zip(xs, vs, strict=True)]
         keep = [i for i, x in enumerate(xs) if x > cfg.road.destination_x]
         ids, xs, vs = [ids[i] for i in keep], [xs[i] for i in keep], [vs[i] for i in keep]
-        spawn = stream.poll(t + cfg.dt, xs[-1] if xs else None)
+        spawn = stream.poll(t + cfg.dt, (xs[-1], vs[-1]) if xs else None)
         if spawn is not None:
             ids.append(next_id)
             xs.append(spawn.x)

@@ -7,11 +7,12 @@ before the decision zone (the road is already populated, see ``bmpc.traffic``). 
    and the predictor (hybrid automaton + learned gap model) updates: nothing of the truth (intent,
    decisions, traits) reaches the AVs;
 2. every AV plans, front-most first, each seeing the plan just made by the AV ahead as its
-   ``leader``: B-MPC gets the retained modes (probability >= tau) as obstacles, the baseline the
-   pedestrian's estimated position and Kalman velocity;
+   ``leader``: B-MPC gets the retained modes (``Prediction.retained``: by default every mode) as
+   obstacles, the baseline the pedestrian's estimated position and Kalman velocity;
 3. the AVs move by the Euler step, the pedestrian by the ground-truth behaviour;
 4. collisions (overlap of the true footprints) are recorded as events; nothing else happens
    to either party (the AV drives on, the pedestrian walks on), so every episode is complete;
+   so are overlaps of two AVs' footprints (``av_overlap``), which the spawn hold should prevent;
 5. AVs whose front reaches the destination leave; new AVs spawn while the pedestrian is active.
 
 The episode ends when the pedestrian has crossed or walked past the decision zone (``done``) and
@@ -20,6 +21,7 @@ every AV has left, or at ``sim.time_cap`` (then ``time_capped`` is set).
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -54,6 +56,8 @@ class AVTrack:
     cost: list[float] = field(default_factory=list)
     solve_time_s: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
+    windows: list[int] = field(default_factory=list)
+    combinations: list[int] = field(default_factory=list)
     arrival_t: float | None = None
 
 
@@ -74,9 +78,9 @@ class _Obstacles:
     """What a controller of each kind gets from one prediction."""
 
     def __init__(self, cfg: Config, pred: Prediction) -> None:
-        kept = pred.retained(cfg.predictor.mode_threshold)
+        kept = pred.retained(cfg.predictor)
         self.rects = [m.rects for m in kept]
-        self.walk_predicted = any(m.name != "keep" for m in kept)
+        self.is_cross = [m.name != "keep" for m in kept]
         self.pedestrians = [(pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1])]
 
 
@@ -136,6 +140,7 @@ def run_episode(
     for s in traffic.initial():
         spawn(s.x, s.v, 0.0)
     time_capped = True
+    exit_t: float | None = None  # when the pedestrian left the scene (done)
     for k in range(n_cap):
         t = round(k * dt, 10)
         ids = np.fromiter(avs.keys(), dtype=np.int64, count=len(avs))
@@ -157,7 +162,10 @@ def run_episode(
             leader = leader_plan.x[1:] if leader_plan is not None else None
             if controller == "bmpc":
                 plan = bmpc.plan(ego, obstacles.rects, leader)
-                if obstacles.walk_predicted and av_id not in walk_predicted_by:
+                # The AV predicts the walk when a predicted crossing first enters its constraints
+                # (a crossing mode has an active window within its horizon).
+                constrained = any(side != "none" and cross for side, cross in zip(plan.sides, obstacles.is_cross, strict=True))
+                if constrained and av_id not in walk_predicted_by:
                     walk_predicted_by.add(av_id)
                     log.events.append(
                         {"t": t, "kind": "walk_predicted", "av": av_id, "value": pred.p_cross, "text": "AV predicts the walk"}
@@ -189,14 +197,24 @@ def run_episode(
                 text = f"collision at AV speed {state[1]:.2f} m/s, x {state[0]:.2f}, pedestrian ({ped.x:.2f}, {ped.y:.2f})"
                 log.events.append({"t": t_next, "kind": "collision", "av": av_id, "value": state[1], "text": text})
             (in_contact.add if hit else in_contact.discard)(av_id)
+        order = list(avs.items())  # front-most first
+        for (lead_id, lead), (av_id, state) in itertools.pairwise(order):
+            hit = state[0] - lead[0] < cfg.vehicle.length
+            key = -1 - av_id  # contact between AVs, keyed apart from pedestrian contacts
+            if hit and key not in in_contact:
+                text = f"AV {av_id} overlaps AV {lead_id} ahead at spacing {state[0] - lead[0]:.2f} m"
+                log.events.append({"t": t_next, "kind": "av_overlap", "av": av_id, "value": state[0] - lead[0], "text": text})
+            (in_contact.add if hit else in_contact.discard)(key)
         for av_id in [i for i, s in avs.items() if s[0] - cfg.vehicle.length / 2 <= cfg.road.destination_x]:
             log.avs[av_id].arrival_t = t_next
             del avs[av_id]
         if not ped.done:
-            last_x = list(avs.values())[-1][0] if avs else None
-            new = traffic.poll(t_next, last_x)
+            rear = list(avs.values())[-1] if avs else None
+            new = traffic.poll(t_next, (rear[0], rear[1]) if rear is not None else None)
             if new is not None:
                 spawn(new.x, new.v, t_next)
+        if ped.done and exit_t is None:
+            exit_t = t_next
         if ped.done and not avs:
             time_capped = False
             break
@@ -205,6 +223,7 @@ def run_episode(
             "accepted_gap": float("nan") if ped.accepted_gap is None else ped.accepted_gap,
             "walk_start": float("nan") if ped.walk_start is None else ped.walk_start,
             "n_avs": len(log.avs),
+            "ped_exit_t": float("nan") if exit_t is None else exit_t,
             "time_capped": time_capped,
             "duration_s": log.t[-1] if log.t else 0.0,
         }
@@ -241,3 +260,5 @@ def _log_av(track: AVTrack, t: float, ego: EgoState, plan: Plan, dt: float) -> N
     track.cost.append(plan.cost)
     track.solve_time_s.append(plan.solve_time_s)
     track.iterations.append(plan.iterations)
+    track.windows.append(plan.windows)
+    track.combinations.append(plan.combinations)

@@ -209,15 +209,19 @@ def simulate(
     scheduler: str | None = None,
     resume: bool = False,
     on_result: Callable[[dict, RunStats, int], None] | None = None,
+    client=None,
 ) -> RunStats:
-    """Run ``n`` episodes per controller into ``run_dir``; see the module docstring."""
+    """Run ``n`` episodes per controller into ``run_dir``; see the module docstring.
+
+    ``client``: a Dask client to run on (``bmpc sweep`` runs every setting on one cluster);
+    without one, a cluster is started (or ``scheduler`` joined) for this run."""
     from distributed import as_completed
 
     model_bytes = validate_run(cfg, model_path, run_dir, n, controllers, workers, resume)  # scheduler: checked on connect
     run_dir = Path(run_dir)
     stats = RunStats()
     t0 = time.perf_counter()
-    with dask_client(workers, scheduler) as client:
+    with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler) as client:
         todo = [(c, i) for i in range(n) for c in controllers if not recording_path(run_dir, c, i).exists()]
         stats.skipped = n * len(controllers) - len(todo)
         manifest = {

@@ -1,0 +1,199 @@
+"""Every definition of the report in one place: the interaction of one recording, and the claim rules.
+
+Applied identically to both controllers (also written into report.md):
+
+- *interacting AV*: for a pedestrian who crossed, the AV whose gap they accepted, i.e. the
+  nearest AV that had not yet passed them (its rear beyond their x) when they started walking; for
+  a pedestrian who did not cross (no intent, or an episode that hit the time cap), the AV that came
+  nearest to them while they were in the decision zone.
+- *the AV predicts the walk*: the first step at which a predicted crossing entered that AV's
+  constraints (a crossing mode with an active window in its horizon; the recording's
+  ``walk_predicted`` event). Only B-MPC AVs predict.
+- *interaction window* [t_start, t_end], as the paper defines it (its start differs by controller):
+  for a crossing, t_start is the walk start (B-MPC: the time the interacting AV predicted the walk,
+  if earlier), and t_end the first time the pedestrian has left the AV's lane or the AV has passed
+  them, whichever is earlier; without a crossing, from the entry into the decision zone (B-MPC: or
+  the interacting AV's predicted walk, if earlier) to the exit from it. t_int = t_end - t_start.
+- *origin*, shared by both controllers: the true walk start for a crossing, the entry into the
+  decision zone otherwise. t_des: from the origin to the interacting AV's arrival at the
+  destination. t_des_window: from t_start (the paper gives no origin; this one differs by
+  controller).
+- d_ped: over crossings only (NA without a crossing, as in Table IV): the minimum
+  footprint-to-footprint distance between the interacting AV and the pedestrian over the window
+  (0 on contact).
+- v_m, a_m, j_m: means over the window of the interacting AV's speed, acceleration and absolute
+  jerk (jerk_k = (a_k - a_{k-1}) / dt, the paper's "average absolute jerk").
+- *AVs* (Table III): the AVs that pass the pedestrian's position (their rear beyond the
+  pedestrian's x) while the pedestrian is in the scene; ``n_avs`` counts every AV simulated.
+- *slow lead*: per crossing, the interacting AV's first acceleration below -0.5 m/s^2 within
+  [walk start - 5 s, walk start + 1 s], minus the walk start; NaN (does not slow before) without one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from bmpc.config import Config
+from bmpc.record import Recording
+
+SLOW_ACCEL = -0.5  # [m/s^2] "slows": acceleration below this
+SLOW_WINDOW = (-5.0, 1.0)  # [s] relative to the walk start
+
+
+def footprint_distance(cfg: Config, av_x: np.ndarray, ped_x: np.ndarray, ped_y: np.ndarray) -> np.ndarray:
+    veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2
+    dx = np.maximum(np.abs(av_x - ped_x) - (veh.length / 2 + half_b), 0.0)
+    dy = np.maximum(np.abs(ped_y - cfg.road.lane_center_y) - (veh.width / 2 + half_b), 0.0)
+    return np.hypot(dx, dy)
+
+
+def _first(times: np.ndarray, default: float = np.nan) -> float:
+    return float(times[0]) if len(times) else default
+
+
+def interaction(cfg: Config, rec: Recording) -> dict:
+    """The interaction row of one recording (see the module docstring)."""
+    meta, ped, avs, ev = rec.meta, rec.pedestrian, rec.avs, rec.events
+    road, half_l, half_b = cfg.road, cfg.vehicle.length / 2, cfg.pedestrian.body_size / 2
+    t, px, py = ped["t"].to_numpy(), ped["x"].to_numpy(), ped["y"].to_numpy()
+    walk_start = float(meta.get("walk_start", np.nan))
+    crossed = bool(np.isfinite(walk_start))
+    exit_t = float(meta.get("ped_exit_t", np.nan))
+    exit_t = exit_t if np.isfinite(exit_t) else float(t[-1])
+    in_zone = (px >= road.decision_zone_start) & (px <= road.decision_zone_end) & (py < road.near_curb_y)
+    n_events = len(ev)
+    row = {
+        "controller": meta["controller"],
+        "index": int(meta["index"]),
+        "intent": bool(meta["intent"]),
+        "crossed": crossed,
+        "accepted_gap": float(meta.get("accepted_gap", np.nan)),
+        "walk_start": walk_start,
+        "n_avs": int(meta["n_avs"]),
+        "avs_passing": 0,
+        "time_capped": bool(meta["time_capped"]),
+        "collisions": int((ev["kind"] == "collision").sum()) if n_events else 0,
+        "fallbacks": int((ev["kind"] == "fallback").sum()) if n_events else 0,
+        "av_overlaps": int((ev["kind"] == "av_overlap").sum()) if n_events else 0,
+        "max_windows": int(avs["windows"].max()) if "windows" in avs and len(avs) else 0,
+        "max_combinations": int(avs["combinations"].max()) if "combinations" in avs and len(avs) else 0,
+    }
+    if avs.empty:
+        return row
+    ped_at = pd.Series(np.arange(len(t)), index=np.round(t, 6))
+    steps = avs.assign(k=ped_at.reindex(np.round(avs["t"].to_numpy(), 6)).to_numpy())
+    steps = steps[np.isfinite(steps["k"])]
+    k = steps["k"].to_numpy(dtype=int)
+    steps = steps.assign(dist=footprint_distance(cfg, steps["x"].to_numpy(), px[k], py[k]), passed=steps["x"].to_numpy() + half_l < px[k])
+    row["avs_passing"] = count_passing(steps, exit_t)
+    entered = t[in_zone]
+    zone_entry = _first(entered, float(t[0]))
+    if crossed:
+        at_walk = steps[np.isclose(steps["t"], walk_start) & ~steps["passed"]]
+        av = int(at_walk.loc[at_walk["x"].idxmin(), "av"]) if len(at_walk) else int(steps.loc[steps["dist"].idxmin(), "av"])
+        origin = walk_start
+        left = t[(t > walk_start) & (py - half_b > road.lane_y[1])]
+        end_ped = _first(left, float(t[-1]))
+    else:
+        zone_steps = steps[in_zone[steps["k"].to_numpy(dtype=int)]]
+        pool = zone_steps if len(zone_steps) else steps
+        av = int(pool.loc[pool["dist"].idxmin(), "av"])
+        origin = zone_entry
+        end_ped = _first(t[(t > zone_entry) & (px > road.decision_zone_end)], float(t[-1]))
+    t_start = origin
+    if meta["controller"] == "bmpc" and n_events:
+        pred = ev.loc[(ev["kind"] == "walk_predicted") & (ev["av"] == av), "t"]
+        if len(pred):
+            t_start = min(t_start, float(pred.min()))
+    mine = steps[steps["av"] == av]
+    if crossed:  # the window ends when the pedestrian has left the lane or the AV has passed them
+        passed_at = mine.loc[mine["passed"].to_numpy() & (mine["t"].to_numpy() >= t_start), "t"]
+        t_end = min(end_ped, _first(passed_at.to_numpy(), np.inf))
+    else:
+        t_end = end_ped
+    t_end = max(t_end, t_start)
+    window = mine[(mine["t"] >= t_start - 1e-9) & (mine["t"] <= t_end + 1e-9)]
+    if window.empty:  # the AV was not on the road in that window: take its nearest step
+        window = mine.iloc[[int(np.argmin(np.abs(mine["t"].to_numpy() - t_start)))]]
+    arrival = float(mine["arrival_t"].iloc[0])
+    row.update(
+        {
+            "av": av,
+            "origin": origin,
+            "t_start": t_start,
+            "t_end": t_end,
+            "t_int": t_end - t_start,
+            "t_des": arrival - origin if np.isfinite(arrival) else np.nan,
+            "t_des_window": arrival - t_start if np.isfinite(arrival) else np.nan,
+            "d_ped": float(window["dist"].min()) if crossed else np.nan,
+            "v_m": float(window["v"].mean()),
+            "a_m": float(window["a"].mean()),
+            "j_m": float(np.abs(window["jerk"]).mean()),
+            "slow_lead": slow_lead(mine, walk_start) if crossed else np.nan,
+            "solve_ms_mean": float(mine["solve_time_s"].mean() * 1e3),
+        }
+    )
+    return row
+
+
+def count_passing(steps: pd.DataFrame, exit_t: float) -> int:
+    """AVs that pass the pedestrian (not passed at an earlier step, passed at a later one, by exit_t).
+
+    ``steps``: one row per AV step with ``av``, ``t`` and ``passed`` (rear beyond the pedestrian)."""
+    n = 0
+    for _, g in steps[steps["t"] <= exit_t + 1e-9].groupby("av", sort=False):
+        passed = g.sort_values("t")["passed"].to_numpy()
+        n += bool(len(passed) and not passed[0] and passed.any())
+    return n
+
+
+def slow_lead(av_steps: pd.DataFrame, walk_start: float) -> float:
+    """First time the AV's acceleration drops below SLOW_ACCEL within SLOW_WINDOW of the walk start,
+    minus the walk start [s]; NaN when it does not."""
+    t, a = av_steps["t"].to_numpy(), av_steps["a"].to_numpy()
+    lo, hi = walk_start + SLOW_WINDOW[0], walk_start + SLOW_WINDOW[1]
+    hit = t[(t >= lo - 1e-9) & (t <= hi + 1e-9) & (a < SLOW_ACCEL)]
+    return float(hit.min()) - walk_start if len(hit) else np.nan
+
+
+# -- the claim rules -----------------------------------------------------------------------------
+
+RULES = """Each claim is judged by a rule fixed before looking at the numbers:
+- a comparison is *reproduced* when the paired difference B-MPC - baseline (paired by episode) has
+  the paper's sign and its 95 % bootstrap interval excludes 0, *inconclusive* when the interval
+  includes 0, *contradicted* otherwise;
+- "B-MPC has no collisions" is reproduced at 0 collisions of N episodes, contradicted otherwise;
+- "baseline collides at short gaps" is reproduced when there is at least one baseline collision and
+  every one happened at an accepted gap below the median accepted gap; contradicted otherwise;
+- "B-MPC slows before the pedestrian walks": per crossing, the slow lead (the interacting AV's first
+  acceleration below -0.5 m/s^2 within [walk start - 5 s, walk start + 1 s], minus the walk start;
+  a crossing without one does not slow before). Reproduced when the share of crossings with a
+  negative lead exceeds one half with its 95 % bootstrap interval and the median lead (over the
+  crossings with one) is negative; contradicted when the interval lies below one half or the median
+  is not negative; inconclusive otherwise."""
+
+
+def comparison_verdict(sign: int, lo: float, hi: float) -> str:
+    """The paper says B-MPC - baseline has ``sign``; [lo, hi] is the 95 % interval of the difference."""
+    if not np.isfinite(lo) or not np.isfinite(hi) or lo <= 0 <= hi:
+        return "inconclusive"
+    return "reproduced" if (lo > 0) == (sign > 0) else "contradicted"
+
+
+def no_collision_verdict(collisions: int) -> str:
+    return "reproduced" if collisions == 0 else "contradicted"
+
+
+def short_gap_collision_verdict(collision_gaps: np.ndarray, median_gap: float) -> str:
+    """``collision_gaps``: the accepted gap of every episode in which the baseline collided."""
+    gaps = np.asarray(collision_gaps, dtype=float)
+    return "reproduced" if len(gaps) and bool((gaps < median_gap).all()) else "contradicted"
+
+
+def slows_before_verdict(share_lo: float, share_hi: float, median_lead: float) -> str:
+    if not np.isfinite(share_lo) or not np.isfinite(share_hi):
+        return "inconclusive"
+    if share_hi < 0.5 or (np.isfinite(median_lead) and median_lead >= 0) or not np.isfinite(median_lead):
+        return "contradicted"
+    return "reproduced" if share_lo > 0.5 else "inconclusive"
