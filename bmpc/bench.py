@@ -13,6 +13,9 @@ row active), ``active`` (at least one active, solved within the comfortable limi
 - ``bmpc_mixed_integer``: ``BMPC(mode="mixed-integer")`` on a seeded sample per class;
 - ``baseline``: ``BaselineFSM.plan`` with the pedestrian estimates.
 
+The mode rule in force (``predictor.mode_rule``; ``--set`` to compare) decides how many modes, and
+so windows, each step has; the scenario records it with the most windows and side combinations seen.
+
 JSON (``--out``, default ``runs/bench.json``): ``{"scenario": {...}, "blocks": {block: {class:
 {"n", "median_ms", "p95_ms", "p99_ms", "qps_per_step"}}}, "ratio_to_floor": {class: median
 side-fixed / median floor}, "targets": {name: {"value", "limit", "met"}}}``.
@@ -48,6 +51,7 @@ class Capture:
     steps: list[Step] = field(default_factory=list)
     predict_s: list[float] = field(default_factory=list)
     gap_start: list[bool] = field(default_factory=list)
+    windows: list[tuple[int, int]] = field(default_factory=list)  # (active windows, side combinations) per step
 
     def predicted(self, seconds: float, gap_started: bool) -> None:
         self.predict_s.append(seconds)
@@ -56,6 +60,7 @@ class Capture:
     def planned(self, ego, obstacles, leader, pedestrians, plan: Plan) -> None:
         cls = "hard" if plan.status in ("optimal-hard", "fallback") else ("free" if plan.state == "free" else "active")
         self.steps.append(Step(ego, list(obstacles), None if leader is None else np.array(leader), list(pedestrians), cls))
+        self.windows.append((plan.windows, plan.combinations))
 
 
 def _stats(seconds: list[float], qps: list[int] | None = None) -> dict:
@@ -135,6 +140,11 @@ def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_sampl
             "source": f"bmpc simulate --seed {seed} --n {n} (B-MPC steps)",
             "steps": len(capture.steps),
             "per_class": {c: len(v) for c, v in by_class.items()},
+            "mode_rule": cfg.predictor.mode_rule,
+            "risk_budget": cfg.predictor.risk_budget,
+            "mode_threshold": cfg.predictor.mode_threshold,
+            "max_windows": max((w for w, _ in capture.windows), default=0),
+            "max_combinations": max((c for _, c in capture.windows), default=0),
         },
         "blocks": blocks,
         "ratio_to_floor": ratio,

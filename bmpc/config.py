@@ -197,6 +197,7 @@ class Traffic:
         "'headway': spawn gaps unclamped, t_min only the headway; 'spawn-clamp': also every spawn gap >= t_min (the old reading)",
     )
     x_spawn: float = _f(150.0, 10, 1000, "AVs appear here: > 16 m/s x 8 s, so the next AV is seen when a gap starts [m]")
+    preroll: bool = _switch(True, "populate the road before t = 0 (false: the first AV spawns at t = 0 on an empty road)")
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,8 @@ least L + standstill gap + t_min v). A drawn spawn gap is not clamped (``traffic
 speed, could not keep that headway to the rearmost AV with comfortable braking (``can_follow``).
 ``t_min_role = "spawn-clamp"`` also clamps every drawn gap to at least t_min (the reading of an
 earlier version). Before t = 0 the stream is rolled forward at constant speeds so that the road
-between the spawn point and the crosswalk is already populated; there the hold also keeps the
-headway at t = 0 (nobody brakes in the preroll).
+between the spawn point and the crosswalk is already populated (``traffic.preroll``); there the hold
+also keeps the headway at t = 0 (nobody brakes in the preroll).
 """
 
 from __future__ import annotations
@@ -54,16 +54,16 @@ class TrafficStream:
         tr = cfg.traffic
         preroll = (tr.x_spawn - cfg.road.decision_zone_start + 10.0) / max(tr.spawn_speed_min, 1.0)
         self._initial: list[Spawn] = []
-        t = -preroll
+        t = -preroll if tr.preroll else 0.0
         gap, speed = self._draw()
-        t_next = t + gap
+        t_next = t + gap if tr.preroll else 0.0  # no preroll: the first AV spawns at t = 0
         last: tuple[float, float] | None = None  # (spawn time, speed) of the previous AV
         while True:
             if last is not None:  # hold until the headway holds at the spawn and, at constant speeds, at t = 0
                 t_last, v_last = last
                 need = required_spacing(cfg, speed)
                 t_next = max(t_next, t_last + need / max(v_last, 1e-6), (need + v_last * t_last) / max(speed, 1e-6))
-            if t_next > 0:
+            if t_next > 0 or not tr.preroll:
                 break
             self._initial.append(Spawn(tr.x_spawn - speed * (0.0 - t_next), speed))
             last = (t_next, speed)

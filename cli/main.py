@@ -283,6 +283,9 @@ def bench_cmd(
             if st.get("n"):
                 rows.append([block, cls, st["n"], st["median_ms"], st["p95_ms"], st["p99_ms"], st.get("qps_per_step", "")])
     print_table(f"Per control step (ms), {result['scenario']['source']}", ["block", "class", "n", "median", "p95", "p99", "QPs/step"], rows)
+    sc = result["scenario"]
+    rule = f"risk budget {sc['risk_budget']:g}" if sc["mode_rule"] == "risk-budget" else f"threshold tau = {sc['mode_threshold']:g}"
+    out.print(f"mode rule: {rule}; most active windows in a step {sc['max_windows']}, most side combinations {sc['max_combinations']}")
     ratio = ", ".join(f"{c} {result['ratio_to_floor'][c]:.2f}x" for c in CLASSES if c in result["ratio_to_floor"])
     out.print(f"side-fixed / Clarabel floor (median, equal QP count): {ratio}")
     for name, t in result["targets"].items():

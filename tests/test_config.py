@@ -47,3 +47,41 @@ def test_hash_is_stable_and_sensitive():
     assert config_hash(Config()) == config_hash(load_config())
     assert config_hash(Config()) != config_hash(load_config(overrides={"mpc.w_speed": 0.02}))
     assert len(config_hash(Config())) == 16
+
+
+def test_named_choices_and_switches(tmp_path):
+    from bmpc.config import parse_override
+
+    assert parse_override("predictor.mode_rule=threshold") == ("predictor.mode_rule", "threshold")
+    assert parse_override('predictor.mode_rule="threshold"') == ("predictor.mode_rule", "threshold")
+    assert parse_override("traffic.preroll=false") == ("traffic.preroll", False)
+    cfg = load_config(None, dict([parse_override("mpc.terminal_target=fixed"), parse_override("traffic.preroll=false")]))
+    assert cfg.mpc.terminal_target == "fixed" and cfg.traffic.preroll is False
+    f = tmp_path / "c.toml"
+    f.write_text('[predictor]\nmode_rule = "threshold"\nrectangle_growth = "isotropic"\n[traffic]\nt_min_role = "spawn-clamp"\n')
+    cfg = load_config(f)
+    assert (cfg.predictor.mode_rule, cfg.predictor.rectangle_growth, cfg.traffic.t_min_role) == ("threshold", "isotropic", "spawn-clamp")
+    assert from_dict(to_dict(cfg)) == cfg and config_hash(cfg) != config_hash(Config())
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"predictor.mode_rule": "bogus"}, "expected one of 'risk-budget', 'threshold', got 'bogus'"),
+        ({"predictor.mode_rule": 1}, "'predictor.mode_rule': expected one of"),
+        ({"traffic.preroll": 1}, "'traffic.preroll': expected true or false"),
+        ({"traffic.preroll": "yes"}, "expected true or false"),
+        ({"mpc.w_speed": True}, "expected a number"),
+        ({"mpc.w_speed": "fast"}, "expected a number"),
+    ],
+)
+def test_bad_choice_or_switch(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(None, overrides)
+
+
+def test_defaults_are_the_papers_reading(cfg):
+    """Every mode is an obstacle (risk budget 0); t_min is the headway between AVs, not a spawn clamp."""
+    assert (cfg.predictor.mode_rule, cfg.predictor.risk_budget) == ("risk-budget", 0.0)
+    assert (cfg.traffic.t_min_role, cfg.traffic.min_time_gap) == ("headway", 2.0)
+    assert not hasattr(cfg.vehicle, "headway_s")

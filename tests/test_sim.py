@@ -104,3 +104,31 @@ def test_recording_schema_rows_and_verify(cfg, tmp_path, fig7):
     assert len(back.pedestrian) == n and np.allclose(back.pedestrian["x"], log.truth["x"])
     assert len(back.avs) == sum(len(tr.t) for tr in log.avs.values())
     assert set(back.avs.columns) >= {"av", "t", "x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations"}
+
+
+RISK_CASE = (3, 2)  # (seed, index): a pedestrian who accepts a short gap (about 3 s with every mode an obstacle)
+
+
+def _slow_lead(cfg, model, rule_cfg, tmp_path):
+    """The report's slow lead of one B-MPC episode, through a recording and the report's definitions."""
+    from bmpc.analysis.definitions import interaction
+
+    log = run_episode(rule_cfg, model, "bmpc", *RISK_CASE, BMPC(rule_cfg))
+    path = tmp_path / f"{rule_cfg.predictor.mode_rule}.rrd"
+    path.write_bytes(record.encode(rule_cfg, log))
+    row = interaction(rule_cfg, record.read(path))
+    assert row["crossed"] and row["collisions"] == 0
+    return row["slow_lead"]
+
+
+def test_every_mode_brakes_before_the_walk_a_threshold_does_not(cfg, model, tmp_path):
+    """Risk budget 0 (the paper's "all pedestrians intend to cross"): the AV starts braking before the
+    walk. The old threshold tau = 0.5 keeps only "keep waiting" for this short gap: it brakes after."""
+    from bmpc.config import load_config
+
+    assert cfg.predictor.mode_rule == "risk-budget" and cfg.predictor.risk_budget == 0.0
+    lead = _slow_lead(cfg, model, cfg, tmp_path)
+    assert lead < -1.0
+    tau = load_config(None, {"predictor.mode_rule": "threshold", "predictor.mode_threshold": 0.5})
+    late = _slow_lead(cfg, model, tau, tmp_path)
+    assert not late < 0  # NaN (never below -0.5 m/s^2 in the window) or after the walk start
