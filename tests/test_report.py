@@ -34,13 +34,21 @@ def test_report_writes_tables_figures_and_verdicts(run):
     # common random numbers: the same pedestrians (intent) for both controllers
     both = inter.pivot(index="index", columns="controller", values="intent")
     assert (both["bmpc"] == both["baseline"]).all()
-    assert (inter["t_int"] >= 0).all() and (inter["d_ped"] >= 0).all()
+    assert (inter["t_int"] >= 0).all()
+    assert (inter.loc[inter["crossed"], "d_ped"] >= 0).all() and inter.loc[~inter["crossed"], "d_ped"].isna().all()
     t4 = pd.read_csv(out / "table4.csv")
-    assert set(t4["metric"]) == {"t_int", "t_des", "d_ped", "v_m", "a_m", "j_m"} and set(t4["group"]) == {"no intent", "overall"}
+    assert set(t4["metric"]) == {"t_int", "t_des", "t_des_window", "d_ped", "v_m", "a_m", "j_m"}
+    assert set(t4["group"]) == {"no intent", "overall"}
     overall = t4[t4["group"] == "overall"]
     assert ((overall["bmpc_lo"] <= overall["bmpc_mean"]) & (overall["bmpc_mean"] <= overall["bmpc_hi"])).all()
     text = (out / "report.md").read_text()
-    assert "interacting AV" in text and any(v in text for v in ("reproduced", "contradicted", "inconclusive"))
+    assert "interacting AV" in text and "shared by both controllers" in text
+    # the verdicts in report.md are those of the claims recomputed from interactions.csv
+    from bmpc.analysis.tables import claims, table4
+
+    again = claims(inter, table4(inter))
+    for _, c in again.iterrows():
+        assert f"| {c['claim']} | {c['ours']} | {c['verdict']} |" in text, c["claim"]
     assert "Table III" in proc.stdout and "Table IV" in proc.stdout
 
 
