@@ -6,12 +6,13 @@ STAMP   := $(VENV)/.installed-stamp
 RUN_DIR ?= runs/default
 N       ?= 500
 
-.PHONY: setup test run lint check-install clean
+.PHONY: setup test test-long run lint check-install clean
 
-$(STAMP): pyproject.toml
+# constraints.txt: the exact versions the README's figures were made with (pip freeze of that .venv).
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || python3 -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -21,7 +22,11 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 
 test: lint
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q --durations=8
+
+# The property tests with the long hypothesis profile (>= 10,000 examples per property).
+test-long: $(STAMP)
+	BMPC_HYPOTHESIS=long $(BIN)/pytest -q tests/test_control_properties.py --timeout=1800
 
 run: $(STAMP)
 	test -f data/models/gap_acceptance.skops || $(BIN)/bmpc train-ped

@@ -1,5 +1,7 @@
 """Property tests over random states and obstacles (hypothesis)."""
 
+import os
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -32,7 +34,9 @@ rects = st.builds(
     st.floats(0, 2),
     st.floats(0.2, 1.5),
 )
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# `make test` runs a small profile; `make test-long` (BMPC_HYPOTHESIS=long) at least 10,000 examples per property.
+LONG = os.environ.get("BMPC_HYPOTHESIS") == "long"
+SETTINGS = settings(max_examples=10_000 if LONG else 60, deadline=None, suppress_health_check=list(HealthCheck))
 
 
 def lp_feasible(ego: EgoState, obs: list[np.ndarray], margin: float) -> bool:
@@ -79,7 +83,7 @@ def test_falls_back_exactly_when_nothing_is_feasible(ego, obs):
         assert plan.status == "fallback"
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=10_000 if LONG else 40, deadline=None)
 @given(ego=egos, ped=st.tuples(st.floats(-5, 40), st.floats(-6, 3), st.floats(-1, 1), st.floats(-1, 2)))
 def test_baseline_valid_input(ego, ped):
     plan = BaselineFSM(CFG).plan(ego, pedestrians=[ped])

@@ -12,8 +12,10 @@ two ways:
   through cvxpy (``mixed_integer``): the exact reference, for offline use.
 
 Escalation: the comfortable limits first (status "optimal"); if no combination is feasible, the
-hard bounds ("optimal-hard"); if that fails too, or the solver errs, the strongest braking the hard
-bounds allow, accel = max(a_min_hard, ego.a - j_max_hard dt, -v/dt) ("fallback", with the reason).
+hard bounds ("optimal-hard"); if that fails too, the strongest braking the hard bounds allow,
+accel = max(a_min_hard, ego.a - j_max_hard dt, -v/dt) ("fallback", with the reason). A solver
+fault (the solver raises, returns NaN, reports a numerical error or runs out of iterations) gives
+that fallback at once, its reason naming the fault: a plan is always returned.
 The controller keeps no state between calls: one instance serves any number of AVs.
 """
 
@@ -117,6 +119,9 @@ class BMPC:
                 best, sides, it, nq = solve_mixed_integer(self, ego, obs, lead_lo, hard)
             iterations += it
             qps += nq
+            if isinstance(best, str):  # a solver fault: brake, and say why
+                plan = self._fallback(ego, len(obs), f"solver fault: {best}", t0, iterations, qps)
+                return replace(plan, windows=counts[0], combinations=counts[1])
             if best is not None:
                 return replace(
                     self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps), windows=counts[0], combinations=counts[1]
@@ -148,6 +153,8 @@ class BMPC:
             res = self.solve_qp(qp)
             iterations += res.iterations
             qps += 1
+            if res.fault:
+                return res.fault, (), iterations, qps
             if res.feasible and (best is None or res.cost < best.cost):
                 best, best_sides = res, sides
         return best, best_sides, iterations, qps

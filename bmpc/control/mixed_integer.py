@@ -65,8 +65,8 @@ def solve_mixed_integer(ctrl, ego, obs: list[np.ndarray], lead_lo: np.ndarray, h
         with _quiet(), warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "solution may be inaccurate" at gap > 0
             problem.solve(solver=cp.SCIP, scip_params=params)
-    except cp.SolverError:
-        return None, (), 0, 1
+    except Exception as exc:  # SolverError, or anything SCIP raises: a fault, reported by the caller
+        return f"SCIP raised {type(exc).__name__}: {exc}", (), 0, 1
     if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or m.x.value is None:
         return None, (), 0, 1
     res = QPResult(True, m.x.value.copy(), m.v.value.copy(), m.a.value.copy(), float(problem.value) + m.constant(qp), 0, problem.status)

@@ -65,6 +65,11 @@ class QPResult:
     cost: float
     iterations: int
     status: str
+    fault: str = ""  # non-empty when the solver failed (raised, NaN, numerical error, iteration limit), not infeasible
+
+
+# Clarabel statuses that mean "no plan exists within these bounds"; every other non-solved status is a fault.
+INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible", "AlmostDualInfeasible")
 
 
 class Model:
@@ -173,7 +178,7 @@ class CvxpyQP:
         try:
             m.problem.solve(solver=cp.CLARABEL)
         except cp.SolverError as exc:
-            return _infeasible(m.cfg, f"solver error: {exc}", 0)
+            return _infeasible(m.cfg, "error", 0, f"solver error: {exc}")
         stats = m.problem.solver_stats
         iters = int(stats.num_iters or 0) if stats is not None else 0
         if m.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
@@ -233,20 +238,25 @@ class FastQP:
         theta = np.concatenate([np.atleast_1d(values[p]) for p in self._params]).astype(float)
         q = self._q0 + self._Q @ theta
         b = self._b0 + self._B @ theta
-        self._solver.update(q=q, b=b)
-        sol = self._solver.solve()
-        status = str(sol.status)
+        try:
+            self._solver.update(q=q, b=b)
+            sol = self._solver.solve()
+        except Exception as exc:  # a solver that raises is a fault of this step, not of the run
+            return _infeasible(m.cfg, "error", 0, f"Clarabel raised {type(exc).__name__}: {exc}")
+        status = str(sol.status).split(".")[-1]
         iters = int(sol.iterations)
         if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
-            return _infeasible(m.cfg, status, iters)
-        z = np.asarray(sol.x)
+            return _infeasible(m.cfg, status, iters, "" if status in INFEASIBLE else f"Clarabel status {status}")
+        z = np.asarray(sol.x, dtype=float)
         n = m.cfg.horizon_steps
         ix, iv, ia = self._ix
         cost = float(sol.obj_val) + self._d0 + float(self._D @ theta) + m.constant(qp)
+        if not (np.isfinite(z).all() and np.isfinite(cost)):
+            return _infeasible(m.cfg, status, iters, f"Clarabel returned NaN or inf ({status})")
         return QPResult(True, z[ix : ix + n + 1].copy(), z[iv : iv + n + 1].copy(), z[ia : ia + n].copy(), cost, iters, status)
 
 
-def _infeasible(cfg: Config, status: str, iterations: int) -> QPResult:
+def _infeasible(cfg: Config, status: str, iterations: int, fault: str = "") -> QPResult:
     n = cfg.horizon_steps
     nan = np.full(n + 1, np.nan)
-    return QPResult(False, nan, nan.copy(), np.full(n, np.nan), float("inf"), iterations, status)
+    return QPResult(False, nan, nan.copy(), np.full(n, np.nan), float("inf"), iterations, status, fault)
