@@ -31,6 +31,9 @@ class RunFrames:
     av_steps: pd.DataFrame  # one row per AV step: controller, index, av, t, x, v, a, jerk, ...
     decisions: pd.DataFrame  # one row per gap offered to a deciding pedestrian: controller, index, t, gap, accepted
     skipped: list[str]
+    seed: int = 0
+    model_sha256: str = "unknown"
+    n_read: int = 0  # recordings read (before selecting one configuration)
 
 
 def find_recordings(run_dir: Path) -> list[Path]:
@@ -57,6 +60,7 @@ def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[
             progress(i + 1, len(files))
     if not recs:
         raise InputError(f"{run_dir}: none of the {len(files)} recordings could be read")
+    n_read = len(recs)
     hashes = pd.Series([r.meta["config_hash"] for r in recs]).value_counts()
     if config_hash is None and len(hashes) > 1:
         listing = ", ".join(f"{h} ({n} recordings)" for h, n in hashes.items())
@@ -65,11 +69,21 @@ def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[
     if chosen not in hashes.index:
         raise InputError(f"--config-hash {chosen}: no recording in {run_dir} has it (found {', '.join(hashes.index)})")
     recs = [r for r in recs if r.meta["config_hash"] == chosen]
+    groups = pd.Series([provenance(r.meta) for r in recs]).value_counts()
+    if len(groups) > 1:  # one configuration, but several seeds or models: never mixed
+        listing = "; ".join(f"seed {seed}, model {model[:12]} ({n} recordings)" for (seed, model), n in groups.items())
+        raise InputError(f"{run_dir}: recordings of config {chosen} come from different seeds or models: {listing}")
     cfg = from_dict(json.loads(recs[0].meta["config"]))
     rows = [interaction(cfg, r) for r in recs]
     av_steps = pd.concat([r.avs.assign(controller=r.meta["controller"], index=int(r.meta["index"])) for r in recs], ignore_index=True)
     frame = pd.DataFrame(rows).sort_values(["controller", "index"], ignore_index=True)
-    return RunFrames(cfg, chosen, frame, av_steps, decisions(recs), skipped)
+    seed, model = provenance(recs[0].meta)
+    return RunFrames(cfg, chosen, frame, av_steps, decisions(recs), skipped, seed, model, n_read)
+
+
+def provenance(meta: dict) -> tuple[int, str]:
+    """(seed, model sha256) of a recording; "unknown" for recordings made before the model was recorded."""
+    return int(meta["seed"]), str(meta.get("model_sha256", "unknown"))
 
 
 def decisions(recs: list[Recording]) -> pd.DataFrame:

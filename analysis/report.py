@@ -26,6 +26,9 @@ class Report:
     n_files: int
     skipped: list[str]
     config_hash: str
+    n_used: int = 0
+    seed: int = 0
+    model_sha256: str = "unknown"
 
 
 def make_report(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> Report:
@@ -48,11 +51,12 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
     fig9(frame, out / "fig9.png")
     fig_gaps(run.decisions, out / "gaps.png", run.config.traffic.min_time_gap)
     write_bytes_atomic(out / "interactions.csv", frame.to_csv(index=False).encode())
-    n_files = len(frame) + len(run.skipped)
+    n_files = run.n_read + len(run.skipped)
     text = "\n\n".join(
         [
             f"# bmpc report: {run_dir}",
-            f"{len(frame)} recordings (config {run.config_hash}) read in {read_s:.1f} s"
+            f"{len(frame)} of {n_files} recordings used (config {run.config_hash}, seed {run.seed}, model {run.model_sha256[:12]}), "
+            f"read in {read_s:.1f} s"
             + (f"; {len(run.skipped)} unreadable skipped: {', '.join(run.skipped)}" if run.skipped else "")
             + ". Everything below is computed from the .rrd recordings alone.",
             "## Definitions\n\n" + (definitions.__doc__ or "").split("\n\n", 1)[1].strip(),
@@ -63,4 +67,4 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
         ]
     )
     write_bytes_atomic(out / "report.md", (text + "\n").encode())
-    return Report(t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash)
+    return Report(t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash, len(frame), run.seed, run.model_sha256)

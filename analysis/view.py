@@ -55,6 +55,15 @@ def select(run_dir: Path, episode: int, controller: str) -> list[Path]:
     return found
 
 
+def check_port(port: int) -> None:
+    """A port already in use on 127.0.0.1 is a user error (--port), found before the viewer starts."""
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            raise InputError(f"--port {port}: already in use on 127.0.0.1; choose another") from None
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -96,10 +105,13 @@ def view(files: list[Path], web_port: int | None = None, announce=print) -> int:
 
 
 def _run(files: list[Path], web_port: int | None, announce) -> int:
+    if web_port is not None:
+        check_port(web_port)
     with _blueprint_file() as bp:
         grpc_port = free_port() if web_port is not None else None
+        # The viewer's own output is discarded: a pipe nobody reads would fill and block it.
         proc = subprocess.Popen(
-            viewer_command(files, bp, web_port, grpc_port), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+            viewer_command(files, bp, web_port, grpc_port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )
         if web_port is not None:
             announce(f"Web viewer: {web_url(web_port, grpc_port)}")

@@ -339,6 +339,8 @@ def load_config(path: Path | str | None = None, overrides: dict[str, Any] | None
     data: dict[str, Any] = {}
     if path is not None:
         path = Path(path)
+        if path.is_dir():
+            raise ConfigError(f"config file '{path}' is a folder, not a TOML file")
         try:
             data = tomllib.loads(path.read_text())
         except FileNotFoundError:

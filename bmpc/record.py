@@ -196,7 +196,13 @@ def read(path: Path) -> Recording:
 
     path = Path(path)
     try:
-        chunks = list(RrdReader(path).store().stream().to_chunks())
+        reader = RrdReader(path)
+        apps = sorted({entry.application_id for entry in reader.recordings()})
+        if apps and APP_ID not in apps:
+            raise InputError(f"{path}: a recording of the Rerun application {', '.join(map(repr, apps))}, not of {APP_ID!r}")
+        chunks = list(reader.store().stream().to_chunks())
+    except InputError:
+        raise
     except Exception as exc:  # rerun raises several types for unreadable files
         raise InputError(f"{path}: not a readable Rerun recording ({type(exc).__name__})") from None
     parts: dict[str, list[pd.DataFrame]] = {PED_TRUE: [], PED_EST: [], AVS: [], EVENTS: []}

@@ -116,7 +116,7 @@ def run_sweep(
     out_dir = Path(out_dir)
     folders = [s.folder(out_dir, i) for i, s in enumerate(settings_)]
     for s, folder in zip(settings_, folders, strict=True):  # every check before anything is written
-        validate_run(s.config, model_path, folder, n, ("bmpc", "baseline"), workers, resume)
+        validate_run(s.config, model_path, folder, n, ("bmpc", "baseline"), workers, resume, seed=seed)
     rows = []
     with dask_client(workers, scheduler) as client:
         for i, (s, folder) in enumerate(zip(settings_, folders, strict=True)):

@@ -150,6 +150,7 @@ def simulate_cmd(
     ] = None,
     scheduler: Annotated[str | None, typer.Option(help="Use an existing Dask scheduler instead, e.g. tcp://HOST:8786.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Finish a run in --out: only the missing episodes run.")] = False,
+    dashboard: Annotated[bool, typer.Option("--dashboard", help="Serve the Dask dashboard (on 127.0.0.1) and print its address.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -167,7 +168,7 @@ def simulate_cmd(
         raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc, baseline or both)")
     run_dir = out_dir if out_dir is not None else Path("runs") / datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     k = workers if workers is not None else (os.cpu_count() or 1)
-    validate_run(cfg, model, run_dir, n, choices[controller], k, resume, scheduler)
+    validate_run(cfg, model, run_dir, n, choices[controller], k, resume, scheduler, seed)
     columns = [
         TextColumn("{task.description}"),
         BarColumn(),
@@ -185,7 +186,20 @@ def simulate_cmd(
             progress.update(bar, total=total, completed=stats.done, extra=f"collisions: {col}")
 
         try:
-            stats = simulate(cfg, model, run_dir, n, seed, choices[controller], k, scheduler, resume, on_result)
+            stats = simulate(
+                cfg,
+                model,
+                run_dir,
+                n,
+                seed,
+                choices[controller],
+                k,
+                scheduler,
+                resume,
+                on_result,
+                dashboard=dashboard,
+                announce=progress.print,
+            )
         except KeyboardInterrupt:
             progress.stop()
             print(f"interrupted: finished episodes are kept in {run_dir}; run again with --resume", file=sys.stderr)
@@ -326,7 +340,10 @@ def report_cmd(
     shown = rep.claims[["claim", "ours", "verdict"]]
     print_table("Claims of Section V", list(shown.columns), shown.values.tolist())
     skipped = f", {len(rep.skipped)} skipped" if rep.skipped else ""
-    out.print(f"read {rep.n_files} recordings in {rep.read_s:.1f} s{skipped}; wrote {Path(run_dir) / 'report'}/")
+    out.print(
+        f"read {rep.n_files} recordings in {rep.read_s:.1f} s{skipped}; used {rep.n_used} (config {rep.config_hash}, seed {rep.seed}, "
+        f"model {rep.model_sha256[:12]}); wrote {Path(run_dir) / 'report'}/"
+    )
 
 
 @app.command("view")

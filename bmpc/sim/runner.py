@@ -34,6 +34,8 @@ from bmpc.sim.episode import CONTROLLERS
 
 MANIFEST = "manifest.json"
 RECORDINGS = "recordings"
+MAX_WORKERS = 256
+DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
 
 
 def recording_path(run_dir: Path, controller: str, index: int) -> Path:
@@ -57,13 +59,16 @@ def _worker_state(cfg_data: dict, model_bytes: bytes):
     return _WORKER_STATE[key]
 
 
-def run_task(cfg_data: dict, model_bytes: bytes, controller: str, seed: int, index: int) -> dict:
-    """One episode on a worker: its recording's bytes and a few numbers for the progress bar."""
+def run_task(cfg_data: dict, model_bytes: bytes, controller: str, seed: int, index: int, provenance: dict | None = None) -> dict:
+    """One episode on a worker: its recording's bytes and a few numbers for the progress bar.
+
+    ``provenance`` (model sha256, git revision, dirty flag) goes into the recording's metadata."""
     from bmpc import record
     from bmpc.sim.episode import run_episode
 
     cfg, model, bmpc = _worker_state(cfg_data, model_bytes)
     log = run_episode(cfg, model, controller, seed, index, bmpc)
+    log.meta.update(provenance or {})
     t0 = time.perf_counter()
     data = record.encode(cfg, log)
     return {
@@ -108,13 +113,20 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _git_revision() -> str:
+def git_revision() -> tuple[str, bool]:
+    """(HEAD of the source tree this package runs from, whether tracked files had uncommitted changes);
+    ("unknown", False) outside a git work tree (an installed wheel)."""
+    root = Path(__file__).resolve().parents[2]
     try:
-        root = Path(__file__).resolve().parents[2]
-        proc = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-        return proc.stdout.strip() if proc.returncode == 0 else "unknown"
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        if head.returncode != 0:
+            return "unknown", False
+        status = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, timeout=10
+        )
+        return head.stdout.strip(), bool(status.stdout.strip())
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return "unknown", False
 
 
 def read_manifest(run_dir: Path) -> dict:
@@ -127,16 +139,25 @@ def read_manifest(run_dir: Path) -> dict:
         raise InputError(f"{path}: not valid JSON") from None
 
 
-def check_run_dir(run_dir: Path, cfg: Config, resume: bool) -> None:
-    """Refuse a folder that holds recordings unless resuming with the same configuration."""
+def check_run_dir(run_dir: Path, cfg: Config, resume: bool, seed: int | None = None, model_sha256: str | None = None) -> None:
+    """Refuse a folder that holds recordings unless resuming the same run: the same configuration,
+    seed and model (a larger --n extends it)."""
     run_dir = Path(run_dir)
     has_recordings = any((run_dir / RECORDINGS).rglob("*.rrd")) if (run_dir / RECORDINGS).is_dir() else False
     if has_recordings and not resume:
         raise InputError(f"--out {run_dir}: already holds recordings; pass --resume to finish that run or choose another folder")
+    if resume and has_recordings and not (run_dir / MANIFEST).exists():
+        raise InputError(f"--resume: {run_dir} holds recordings but no {MANIFEST}, so nothing says how they were made; use another folder")
     if resume and (run_dir / MANIFEST).exists():
         manifest = read_manifest(run_dir)
         if manifest.get("config_hash") != config_hash(cfg):
             raise InputError(f"--resume: {run_dir} was run with config {manifest.get('config_hash')}, this config is {config_hash(cfg)}")
+        if seed is not None and manifest.get("seed") != seed:
+            raise InputError(f"--resume: {run_dir} was run with --seed {manifest.get('seed')}, this run has --seed {seed}")
+        if model_sha256 is not None and manifest.get("model_sha256") not in (None, model_sha256):
+            raise InputError(
+                f"--resume: {run_dir} was run with model sha256 {manifest['model_sha256'][:12]}, --model has {model_sha256[:12]}"
+            )
     if run_dir.exists() and not run_dir.is_dir():
         raise InputError(f"--out {run_dir}: exists and is not a folder")
     missing = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
@@ -154,8 +175,12 @@ def check_run_dir(run_dir: Path, cfg: Config, resume: bool) -> None:
 
 
 @contextlib.contextmanager
-def dask_client(workers: int, scheduler: str | None) -> Iterator:
-    """An embedded LocalCluster with ``workers`` processes, or a client of an existing scheduler."""
+def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, announce: Callable[[str], None] | None = None) -> Iterator:
+    """An embedded LocalCluster with ``workers`` processes, or a client of an existing scheduler.
+
+    The embedded scheduler and workers listen on 127.0.0.1 only, on free ports (no "port 8787 is
+    in use" warnings); the dashboard is served only with ``dashboard`` (its address is announced).
+    Workers close themselves when the scheduler (this process) has been gone for DEATH_TIMEOUT s."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -168,8 +193,21 @@ def dask_client(workers: int, scheduler: str | None) -> Iterator:
         finally:
             client.close()
         return
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        scheduler_port=0,
+        dashboard_address="127.0.0.1:0",  # the scheduler's HTTP server binds anyway: keep it local, on a free port
+        scheduler_kwargs={"dashboard": dashboard},
+        worker_dashboard_address=None,
+        death_timeout=DEATH_TIMEOUT,
+        silence_logs=logging.ERROR,
+    )
     client = Client(cluster)
+    if dashboard and announce is not None:
+        announce(f"Dask dashboard: {client.dashboard_link}")
     try:
         yield client
     finally:
@@ -178,24 +216,33 @@ def dask_client(workers: int, scheduler: str | None) -> Iterator:
 
 
 def validate_run(
-    cfg: Config, model_path: Path, run_dir: Path, n: int, controllers, workers: int, resume: bool, scheduler: str | None = None
+    cfg: Config,
+    model_path: Path,
+    run_dir: Path,
+    n: int,
+    controllers,
+    workers: int,
+    resume: bool,
+    scheduler: str | None = None,
+    seed: int | None = None,
 ) -> bytes:
     """Check every input before anything is written; returns the model file's bytes."""
     from bmpc.pedestrian.gap_model import load_model
 
     if n < 1:
         raise InputError(f"--n must be at least 1, got {n}")
-    if workers < 1:
-        raise InputError(f"--workers must be at least 1, got {workers}")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise InputError(f"--workers must be between 1 and {MAX_WORKERS}, got {workers}")
     bad = [c for c in controllers if c not in CONTROLLERS]
     if bad:
         raise InputError(f"--controller: unknown controller {bad[0]!r} (choose bmpc, baseline or both)")
     load_model(model_path)  # a clear error for a missing or foreign model
-    check_run_dir(Path(run_dir), cfg, resume)
+    model_bytes = Path(model_path).read_bytes()
+    check_run_dir(Path(run_dir), cfg, resume, seed, hashlib.sha256(model_bytes).hexdigest())
     if scheduler is not None:
         with dask_client(workers, scheduler):
             pass
-    return Path(model_path).read_bytes()
+    return model_bytes
 
 
 def simulate(
@@ -210,6 +257,8 @@ def simulate(
     resume: bool = False,
     on_result: Callable[[dict, RunStats, int], None] | None = None,
     client=None,
+    dashboard: bool = False,
+    announce: Callable[[str], None] | None = None,
 ) -> RunStats:
     """Run ``n`` episodes per controller into ``run_dir``; see the module docstring.
 
@@ -217,31 +266,42 @@ def simulate(
     without one, a cluster is started (or ``scheduler`` joined) for this run."""
     from distributed import as_completed
 
-    model_bytes = validate_run(cfg, model_path, run_dir, n, controllers, workers, resume)  # scheduler: checked on connect
+    model_bytes = validate_run(cfg, model_path, run_dir, n, controllers, workers, resume, seed=seed)  # scheduler: checked on connect
     run_dir = Path(run_dir)
     stats = RunStats()
     t0 = time.perf_counter()
-    with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler) as client:
+    with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, dashboard, announce) as client:
         todo = [(c, i) for i in range(n) for c in controllers if not recording_path(run_dir, c, i).exists()]
         stats.skipped = n * len(controllers) - len(todo)
+        revision, dirty = git_revision()
+        provenance = {"model_sha256": hashlib.sha256(model_bytes).hexdigest(), "git_revision": revision, "git_dirty": dirty}
         manifest = {
             "config": to_dict(cfg),
             "config_hash": config_hash(cfg),
             "seed": seed,
             "n": n,
             "controllers": list(controllers),
-            "model": str(model_path),
-            "model_sha256": hashlib.sha256(model_bytes).hexdigest(),
+            "model": Path(model_path).name,
+            "model_sha256": provenance["model_sha256"],
             "versions": _versions(),
-            "git_revision": _git_revision(),
+            "git_revision": revision,
+            "git_dirty": dirty,
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
         }
         if resume and (run_dir / MANIFEST).exists():
-            manifest["created"] = read_manifest(run_dir).get("created", manifest["created"])
+            old = read_manifest(run_dir)
+            manifest["created"] = old.get("created", manifest["created"])
+            manifest["n"] = max(n, int(old.get("n", n)))
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if not (run_dir / ".gitignore").exists():  # a run is never committed by accident, wherever it is written
+            write_bytes_atomic(run_dir / ".gitignore", b"*\n")
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
         cfg_data = to_dict(cfg)
         model_future = client.scatter(model_bytes, broadcast=True)
-        futures = [client.submit(run_task, cfg_data, model_future, c, seed, i, key=f"episode-{c}-{seed}-{i}", pure=False) for c, i in todo]
+        futures = [
+            client.submit(run_task, cfg_data, model_future, c, seed, i, provenance, key=f"episode-{c}-{seed}-{i}", pure=False)
+            for c, i in todo
+        ]
         try:
             for fut in as_completed(futures):
                 res = fut.result()
