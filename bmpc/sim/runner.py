@@ -293,6 +293,8 @@ def simulate(
             manifest["created"] = old.get("created", manifest["created"])
             manifest["n"] = max(n, int(old.get("n", n)))
         run_dir.mkdir(parents=True, exist_ok=True)
+        for stale in (run_dir / RECORDINGS).rglob(".*.tmp") if (run_dir / RECORDINGS).is_dir() else ():
+            stale.unlink(missing_ok=True)  # a recording cut by a killed client: never counted, its episode reruns
         if not (run_dir / ".gitignore").exists():  # a run is never committed by accident, wherever it is written
             write_bytes_atomic(run_dir / ".gitignore", b"*\n")
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())

@@ -1,0 +1,237 @@
+"""Nothing mixed, nothing lost: provenance, resume and report refusals, kill-and-resume, bad input."""
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import psutil
+import pytest
+
+from bmpc import record
+from bmpc.pedestrian.gap_model import save_model
+from tests.conftest import assert_user_error, run_cli
+
+N = 3
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory, model):
+    path = tmp_path_factory.mktemp("model") / "gap_acceptance.skops"
+    save_model(model, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def other_model(tmp_path_factory, dataset):
+    """A different model file: trained on half of the sessions."""
+    from bmpc.pedestrian.gap_model import train
+
+    decisions = dataset[1].to_pandas()
+    model, _ = train(decisions[decisions["session"] < 1000], seed=0)
+    path = tmp_path_factory.mktemp("other") / "other.skops"
+    save_model(model, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory, model_file):
+    folder = tmp_path_factory.mktemp("prov") / "run"
+    proc = run_cli("simulate", "--n", str(N), "--out", str(folder), "--model", str(model_file), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    return folder
+
+
+def _recordings(folder: Path) -> list[Path]:
+    return sorted((folder / "recordings").rglob("*.rrd"))
+
+
+def _snapshot(folder: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
+
+
+def test_recordings_and_manifest_carry_the_provenance(run, model_file):
+    sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["model_sha256"] == sha and manifest["model"] == model_file.name  # a name, not a path of this machine
+    assert isinstance(manifest["git_dirty"], bool) and manifest["git_revision"]
+    for p in _recordings(run):
+        meta = record.read(p).meta
+        assert meta["model_sha256"] == sha and meta["seed"] == 0
+        assert meta["git_revision"] == manifest["git_revision"] and meta["git_dirty"] == manifest["git_dirty"]
+    assert (run / ".gitignore").read_text() == "*\n"
+
+
+def test_resume_refuses_another_seed_or_model(run, model_file, other_model):
+    before = _snapshot(run)
+    base = ["simulate", "--n", str(N + 1), "--out", str(run), "--resume"]
+    assert_user_error(run_cli(*base, "--model", str(model_file), "--seed", "2"), "--seed 0", "--seed 2")
+    old, new = (hashlib.sha256(p.read_bytes()).hexdigest()[:12] for p in (model_file, other_model))
+    assert_user_error(run_cli(*base, "--model", str(other_model)), old, new)
+    assert _snapshot(run) == before  # nothing written
+
+
+def test_a_larger_n_extends_the_run(run, tmp_path, model_file):
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    proc = run_cli("simulate", "--n", str(N + 1), "--out", str(copy), "--model", str(model_file), "--resume", "--controller", "baseline")
+    assert proc.returncode == 0, proc.stderr
+    assert (copy / f"recordings/baseline/ped-{N:06d}.rrd").exists() and "1 episodes" in proc.stdout.replace("\n", " ")
+    assert json.loads((copy / "manifest.json").read_text())["n"] == N + 1
+
+
+def test_report_refuses_mixed_seeds_and_models(run, tmp_path, model_file, other_model):
+    for flag, value, words in (("--seed", "5", ["seed 0", "seed 5"]), ("--model", str(other_model), ["model"])):
+        other = tmp_path / f"other{flag}"
+        args = ["simulate", "--n", "1", "--controller", "baseline", "--out", str(other), "--workers", "1"]
+        if flag == "--seed":
+            args += ["--model", str(model_file)]
+        proc = run_cli(*args, flag, value)
+        assert proc.returncode == 0, proc.stderr
+        mixed = tmp_path / f"mixed{flag}"
+        shutil.copytree(run, mixed)
+        shutil.copy(other / "recordings/baseline/ped-000000.rrd", mixed / "recordings/baseline/ped-000099.rrd")
+        proc = run_cli("report", str(mixed))
+        assert_user_error(proc, "different seeds or models", f"({2 * N} recordings)", "(1 recordings)", *words)
+        assert not (mixed / "report").exists()
+
+
+def test_report_says_how_many_it_used(run, tmp_path):
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    proc = run_cli("report", str(copy))
+    assert proc.returncode == 0, proc.stderr
+    assert f"used {2 * N} (config" in proc.stdout
+
+
+def _report_csvs(folder: Path) -> dict[str, str]:
+    out = {}
+    for name in ("table3.csv", "table4.csv", "interactions.csv"):
+        text = (folder / "report" / name).read_text()
+        if name == "interactions.csv":  # wall-clock columns left out
+            frame = pd.read_csv(folder / "report" / name)
+            text = frame.drop(columns=["solve_ms_mean"]).to_csv(index=False)
+        out[name] = text
+    return out
+
+
+def _kids(pid: int) -> list[psutil.Process]:
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+@pytest.mark.slow
+def test_kill_the_client_then_resume_gives_the_same_report(tmp_path, model_file):
+    n = "6"
+    whole = tmp_path / "whole"
+    assert run_cli("simulate", "--n", n, "--out", str(whole), "--model", str(model_file), "--workers", "2").returncode == 0
+    assert run_cli("report", str(whole)).returncode == 0
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", n, "--out", str(killed), "--model", str(model_file), "--workers", "2"]
+    sim = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while len(_recordings(killed)) < 3 and time.time() < deadline:
+        time.sleep(0.05)
+    workers = _kids(sim.pid)
+    assert workers and len(_recordings(killed)) < 12
+    os.kill(sim.pid, signal.SIGKILL)
+    sim.wait()
+    gone = time.time() + 30  # no worker process outlives the killed client by more than 30 s
+    while any(p.is_running() and p.status() != psutil.STATUS_ZOMBIE for p in workers) and time.time() < gone:
+        time.sleep(0.5)
+    alive = [p.pid for p in workers if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    for pid in alive:
+        os.kill(pid, signal.SIGKILL)
+    assert not alive, f"worker processes {alive} outlived the killed client"
+    # a recording cut by the kill would be a temporary file, never a *.rrd: a partial one is not counted
+    (killed / "recordings" / "bmpc").mkdir(parents=True, exist_ok=True)
+    (killed / "recordings" / "bmpc" / ".ped-000005.rrd.x.tmp").write_bytes(b"partial")
+    proc = run_cli("simulate", "--n", n, "--out", str(killed), "--model", str(model_file), "--workers", "2", "--resume")
+    assert proc.returncode == 0, proc.stderr
+    assert len(_recordings(killed)) == 12 and not list((killed / "recordings").rglob("*.tmp"))
+    assert run_cli("report", str(killed)).returncode == 0
+    assert _report_csvs(killed) == _report_csvs(whole)
+
+
+@pytest.mark.slow
+def test_kill_an_embedded_worker_mid_run(tmp_path, model_file):
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "4", "--out", str(run), "--model", str(model_file), "--workers", "2"]
+    sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not _recordings(run) and time.time() < deadline:
+        time.sleep(0.05)
+    workers = [p for p in _kids(sim.pid) if "python" in p.name().lower() and p.children() == []]
+    assert workers
+    os.kill(workers[-1].pid, signal.SIGKILL)  # its nanny starts a new one; the scheduler reruns its episode
+    _, err = sim.communicate(timeout=300)
+    assert sim.returncode == 0, err
+    assert len(_recordings(run)) == 8
+
+
+# -- bad input: one line naming the file, flag or key; exit 2; nothing written -----------------------
+
+
+def test_bad_input(tmp_path, run, model_file):
+    out = tmp_path / "new"
+    base = ["simulate", "--n", "1", "--out", str(out), "--model", str(model_file)]
+    (tmp_path / "cfgdir").mkdir()
+    assert_user_error(run_cli(*base, "--config", str(tmp_path / "cfgdir")), "cfgdir", "folder")
+    assert_user_error(run_cli(*base, "--set", "mpc.w_speed=nan"), "mpc.w_speed", "finite")
+    assert_user_error(run_cli(*base, "--set", "mpc.w_speed=fast"), "mpc.w_speed", "number")
+    assert_user_error(run_cli(*base, "--set", "predictor.mode_rule=3"), "predictor.mode_rule")
+    assert_user_error(run_cli(*base, "--workers", "300"), "--workers", "256")
+    assert not out.exists()
+    no_manifest = tmp_path / "nomanifest"
+    shutil.copytree(run / "recordings", no_manifest / "recordings")
+    before = _snapshot(no_manifest)
+    assert_user_error(run_cli(*base[:3], "--out", str(no_manifest), "--model", str(model_file), "--resume"), "manifest.json")
+    assert _snapshot(no_manifest) == before
+
+
+def test_an_empty_folder_resumes(tmp_path, model_file):
+    (tmp_path / "empty").mkdir()
+    for folder in (tmp_path / "empty", tmp_path / "absent"):
+        proc = run_cli("simulate", "--n", "1", "--controller", "baseline", "--out", str(folder), "--model", str(model_file), "--resume")
+        assert proc.returncode == 0, proc.stderr
+        assert len(_recordings(folder)) == 1
+
+
+def test_foreign_and_truncated_recordings(tmp_path, run):
+    import rerun as rr
+    from rerun.chunk import Chunk, ChunkStore
+
+    foreign = tmp_path / "foreign" / "recordings" / "bmpc"
+    foreign.mkdir(parents=True)
+    chunk = Chunk.from_columns("points", [rr.TimeColumn("t", duration=[0.0])], rr.Points2D.columns(positions=[[0.0, 0.0]]))
+    ChunkStore.from_chunks([chunk]).write_rrd(foreign / "ped-000000.rrd", application_id="someone_else", recording_id="x")
+    assert_user_error(run_cli("report", str(tmp_path / "foreign")), "could be read")
+    with pytest.raises(Exception, match="someone_else"):
+        record.read(foreign / "ped-000000.rrd")
+    cut = tmp_path / "cut"
+    shutil.copytree(run, cut)
+    for p in _recordings(cut):
+        p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    assert_user_error(run_cli("report", str(cut)), str(cut), "none of the")
+    assert not (cut / "report").exists()
+
+
+def test_view_refusals(tmp_path, run):
+    gone = tmp_path / "gone"
+    shutil.copytree(run, gone)
+    shutil.rmtree(gone / "recordings")
+    assert_user_error(run_cli("view", str(gone), "--episode", "0"), "no recording of episode 0")
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert_user_error(run_cli("view", str(run), "--web", "--port", str(port)), f"--port {port}", "in use")
