@@ -114,6 +114,11 @@ class MPC:
         ("moving", "fixed"),
         "r_N: 'moving' = x_0 - v_ref N dt (where driving at the limit takes the AV), 'fixed' = the paper's P_ref x",
     )
+    solver: str = _choice(
+        "daqp",
+        ("daqp", "clarabel"),
+        "side-fixed QP backend: 'daqp' (dual active set, states eliminated) or 'clarabel' (interior point, the reference)",
+    )
     max_side_combinations: int = _f(16, 1, 1024, "side-fixed: windows are merged until at most this many combinations [-]")
     mi_gap: float = _f(1e-4, 0, 1, "mixed-integer: SCIP limits/gap [-]")
     mi_node_limit: int = _f(1000, 1, 10**9, "mixed-integer: SCIP limits/nodes (bounds its time, not the clock) [-]")

@@ -108,6 +108,49 @@ def test_side_fixed_equals_handbuilt_piqp(cfg, ctrl):
     assert compared >= 150
 
 
+@pytest.mark.parametrize("solver", ["daqp", "clarabel"])
+def test_both_backends_match_the_handbuilt_piqp_optimum(solver):
+    """The same 200 seeded scenarios, each backend against PIQP on the hand-built QP (every QP, both sides)."""
+    from bmpc.config import load_config
+    from bmpc.control.collision import side_bounds
+
+    cfg = load_config(None, {"mpc.solver": solver})
+    ctrl, hb = BMPC(cfg), HandBuiltQP(cfg)
+    rng = np.random.default_rng(2025)
+    compared = infeasible = 0
+    for i in range(200):
+        ego, rect = random_scenario(cfg, rng)
+        wins = windows(cfg, [rect])
+        for sides in [("yield",) * len(wins), ("pass",) * len(wins)] if wins else [()]:
+            lo, hi = side_bounds(cfg, [rect], wins, sides, cfg.mpc.inactive_bound)
+            qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(None), i % 5 == 0)
+            ours = ctrl.solve_qp(qp)
+            ok, cost, _ = solve_piqp(hb, qp)
+            assert ours.feasible == ok and not ours.fault
+            if ok:
+                assert abs(ours.cost - cost) <= 1e-5 * max(1.0, abs(cost)), (solver, ours.cost, cost)
+                compared += 1
+            else:
+                infeasible += 1
+    assert compared >= 150 and infeasible >= 20
+
+
+def test_daqp_and_clarabel_agree_on_plans(cfg):
+    """Whole plans (side choice included) from the two backends on 200 seeded one- and two-obstacle scenarios."""
+    from bmpc.config import load_config
+
+    daqp, clar = BMPC(cfg), BMPC(load_config(None, {"mpc.solver": "clarabel"}))
+    rng = np.random.default_rng(99)
+    for _ in range(200):
+        ego, rect = random_scenario(cfg, rng)
+        obs = [rect, crossing_rect(cfg, float(rng.uniform(-3, 3)), -4.5, 1.0)] if rng.random() < 0.5 else [rect]
+        a, b = daqp.plan(ego, obs), clar.plan(ego, obs)
+        assert a.status == b.status and a.sides == b.sides
+        if a.status != "fallback":
+            assert abs(a.cost - b.cost) <= 1e-5 * max(1.0, abs(b.cost))
+            np.testing.assert_allclose(a.a, b.a, atol=2e-3)
+
+
 def test_pruning_never_drops_the_winner(cfg, ctrl):
     """Full enumeration (no pruning) gives the same optimum as the pruned search."""
     from bmpc.control.collision import side_bounds

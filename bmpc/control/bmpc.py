@@ -30,7 +30,7 @@ import numpy as np
 
 from bmpc.config import Config
 from bmpc.control.collision import Window, merge, reachable, side_bounds, windows
-from bmpc.control.qp import FastQP, Model, QPInput, QPResult, qp_variant
+from bmpc.control.qp import DaqpQP, FastQP, Model, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, no_reverse, rollout, validate
 
 MODES = ("side-fixed", "mixed-integer")
@@ -45,7 +45,8 @@ class BMPC:
         self.model = Model(self.config)
         # The QP compiled four times: with and without the position bounds and the car-following
         # rows; ``solve_qp`` picks the smallest one that holds every bound that is set.
-        self._fast = {(p, f): FastQP(Model(self.config, p, f)) for p in (False, True) for f in (False, True)}
+        backend = DaqpQP if self.config.mpc.solver == "daqp" else FastQP
+        self._fast = {(p, f): backend(Model(self.config, p, f)) for p in (False, True) for f in (False, True)}
 
     # -- helpers --------------------------------------------------------------------------------
     def target(self, x0: float) -> float:

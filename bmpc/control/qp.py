@@ -68,6 +68,8 @@ class QPResult:
     fault: str = ""  # non-empty when the solver failed (raised, NaN, numerical error, iteration limit), not infeasible
 
 
+# DAQP's exit flags other than 1 (solved) and -1 (infeasible): faults.
+DAQP_FLAGS = {-2: "cycling", -3: "unbounded", -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial working set"}
 # Clarabel statuses that mean "no plan exists within these bounds"; every other non-solved status is a fault.
 INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible", "AlmostDualInfeasible")
 
@@ -187,8 +189,10 @@ class CvxpyQP:
         return QPResult(True, m.x.value.copy(), m.v.value.copy(), m.a.value.copy(), cost, iters, m.problem.status)
 
 
-class FastQP:
-    """The same QP fed to Clarabel directly; only q and b change between solves."""
+class CompiledQP:
+    """cvxpy's compiled problem data of a ``Model``, with the affine maps from the parameter values
+    theta to the QP vectors: 1/2 z'Pz + q(theta)'z + d(theta), A z + s = b(theta), s in the cones
+    (the zero cone, equalities, first; then the nonnegative cone). Built once per model."""
 
     def __init__(self, model: Model) -> None:
         self.model = model
@@ -222,20 +226,43 @@ class FastQP:
         self._Q, self._D, self._B = np.stack(cols_q, 1), np.array(cols_d), np.stack(cols_b, 1)
         offsets = self._param_prob.var_id_to_col
         self._ix = offsets[model.x.id], offsets[model.v.id], offsets[model.a.id]
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        settings.presolve_enable = False  # keeps data updates allowed
-        self._solver = clarabel.DefaultSolver(self._P, self._q0.copy(), self._A, self._b0.copy(), self._cones, settings)
+        self._n_eq = int(data["dims"].zero)
 
     def _apply(self, theta: np.ndarray):
         values = {p.id: theta[s].reshape(p.shape) if p.shape else theta[s][0] for p, s in zip(self._params, self._slices, strict=True)}
         P, q, d, A, b = self._param_prob.apply_parameters(values, keep_zeros=True, quad_obj=True)
         return sp.csc_array(P), np.asarray(q, dtype=float), float(d), sp.csc_array(A), np.asarray(b, dtype=float)
 
+    def theta(self, qp: QPInput) -> np.ndarray:
+        values = self.model.values(qp)
+        return np.concatenate([np.atleast_1d(values[p]) for p in self._params]).astype(float)
+
+    def result(self, qp: QPInput, theta: np.ndarray, z: np.ndarray, obj: float, iters: int, status: str) -> QPResult:
+        """A QPResult from the solver's z and objective (without d(theta) and the constant of J)."""
+        m, n = self.model, self.model.cfg.horizon_steps
+        ix, iv, ia = self._ix
+        cost = float(obj) + self._d0 + float(self._D @ theta) + m.constant(qp)
+        if not (np.isfinite(z).all() and np.isfinite(cost)):
+            return _infeasible(m.cfg, status, iters, f"{type(self).__name__} returned NaN or inf ({status})")
+        return QPResult(True, z[ix : ix + n + 1].copy(), z[iv : iv + n + 1].copy(), z[ia : ia + n].copy(), cost, iters, status)
+
+
+class FastQP(CompiledQP):
+    """The compiled QP fed to Clarabel directly; only q and b change between solves (``mpc.solver
+    = "clarabel"``, the interior-point reference)."""
+
+    def __init__(self, model: Model) -> None:
+        super().__init__(model)
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False  # keeps data updates allowed
+        # tighter than the defaults (1e-8): the reference for the DAQP path, whose active-set solution is exact
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+        self._solver = clarabel.DefaultSolver(self._P, self._q0.copy(), self._A, self._b0.copy(), self._cones, settings)
+
     def solve(self, qp: QPInput) -> QPResult:
         m = self.model
-        values = m.values(qp)
-        theta = np.concatenate([np.atleast_1d(values[p]) for p in self._params]).astype(float)
+        theta = self.theta(qp)
         q = self._q0 + self._Q @ theta
         b = self._b0 + self._B @ theta
         try:
@@ -247,13 +274,86 @@ class FastQP:
         iters = int(sol.iterations)
         if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
             return _infeasible(m.cfg, status, iters, "" if status in INFEASIBLE else f"Clarabel status {status}")
-        z = np.asarray(sol.x, dtype=float)
-        n = m.cfg.horizon_steps
-        ix, iv, ia = self._ix
-        cost = float(sol.obj_val) + self._d0 + float(self._D @ theta) + m.constant(qp)
-        if not (np.isfinite(z).all() and np.isfinite(cost)):
-            return _infeasible(m.cfg, status, iters, f"Clarabel returned NaN or inf ({status})")
-        return QPResult(True, z[ix : ix + n + 1].copy(), z[iv : iv + n + 1].copy(), z[ia : ia + n].copy(), cost, iters, status)
+        return self.result(qp, theta, np.asarray(sol.x, dtype=float), float(sol.obj_val), iters, status)
+
+
+class DaqpQP(CompiledQP):
+    """The compiled QP with the equalities eliminated, solved by DAQP, a dual active-set solver
+    (``mpc.solver = "daqp"``, default).
+
+    The equalities (initial state and dynamics) E z = e(theta) are eliminated once: z = z_p(theta)
+    + N y with N an orthonormal basis of ker E and z_p = E^+ e(theta) (both from the SVD of E), so
+    the QP in y (one coordinate per control input) has the dense, positive definite Hessian N'PN
+    and the inequality rows G N y <= h(theta) - G z_p(theta). All matrices are constant; each solve
+    computes two small matrix-vector products and updates DAQP's workspace (allocated once), starting
+    from an empty working set. Same problem, same optimum as Clarabel's, to solver tolerance; a
+    returned point is checked against the constraints before it is used."""
+
+    def __init__(self, model: Model) -> None:
+        import daqp
+
+        super().__init__(model)
+        m_eq = self._n_eq
+        A = self._A.toarray()
+        E, G = A[:m_eq], A[m_eq:]
+        u, sv, vt = np.linalg.svd(E)
+        rank = int((sv > 1e-10 * sv[0]).sum())
+        self._N = vt[rank:].T  # (nz, dof)
+        self._Epinv = vt[:rank].T @ np.diag(1.0 / sv[:rank]) @ u[:, :rank].T  # (nz, m_eq)
+        P = self._P.toarray()
+        P = P + np.triu(P, 1).T  # cvxpy hands the upper triangle
+        self._Pfull = P
+        N, Ep = self._N, self._Epinv
+        self._H = N.T @ P @ N
+        self._GN = G @ N
+        # z_p = Ep e, with e = b[:m_eq] = b0 + B theta (first rows); f = N'(P z_p + q); h = b[m_eq:] - G z_p
+        zp0, zpB = Ep @ self._b0[:m_eq], Ep @ self._B[:m_eq]
+        self._zp0, self._zpB = zp0, zpB
+        self._f0 = N.T @ (P @ zp0 + self._q0)
+        self._fT = N.T @ (P @ zpB + self._Q)
+        self._h0 = self._b0[m_eq:] - G @ zp0
+        self._hT = self._B[m_eq:] - G @ zpB
+        self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
+        self._solver = daqp.Model()
+        settings = self._solver.settings
+        settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
+        self._solver.settings = settings
+        self._ready = False
+
+    def solve(self, qp: QPInput) -> QPResult:
+        m = self.model
+        theta = self.theta(qp)
+        f = self._f0 + self._fT @ theta
+        h = self._h0 + self._hT @ theta
+        lower = np.full_like(h, -1e30)
+        try:
+            if not self._ready:
+                flag, _ = self._solver.setup(self._H, f, self._GN, h, lower)
+                if flag < 0:
+                    raise RuntimeError(f"setup exit flag {flag}")
+                self._ready = True
+            else:
+                # a cold start each time: DAQP 0.11 warm-started from the previous working set can call a
+                # primal-infeasible QP solved (seen in the tests), so the working set is cleared
+                self._solver.update(f=f, bupper=h, sense=self._sense)
+            y, _, exitflag, info = self._solver.solve()
+        except Exception as exc:  # a solver that raises is a fault of this step, not of the run
+            self._ready = False
+            return _infeasible(m.cfg, "error", 0, f"DAQP raised {type(exc).__name__}: {exc}")
+        iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        if exitflag == -1:
+            return _infeasible(m.cfg, "PrimalInfeasible", iters)
+        if exitflag < 1:
+            self._ready = False  # start the next solve from a fresh workspace
+            why = DAQP_FLAGS.get(int(exitflag), "unknown")
+            return _infeasible(m.cfg, f"exitflag {exitflag}", iters, f"DAQP exit flag {exitflag} ({why})")
+        y = np.asarray(y, dtype=float)
+        if (self._GN @ y - h).max() > 1e-5 * max(1.0, float(np.abs(h).max())):  # never trust an infeasible "optimum"
+            self._ready = False
+            return _infeasible(m.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
+        z = self._zp0 + self._zpB @ theta + self._N @ y
+        obj = 0.5 * z @ self._Pfull @ z + (self._q0 + self._Q @ theta) @ z
+        return self.result(qp, theta, z, obj, iters, "Solved")
 
 
 def _infeasible(cfg: Config, status: str, iterations: int, fault: str = "") -> QPResult:
