@@ -24,7 +24,6 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
@@ -71,7 +70,7 @@ class BMPC:
         """Solve one side-fixed QP on the fast path."""
         return self._fast[qp_variant(qp, self.config.mpc.inactive_bound)].solve(qp)
 
-    def _fallback(self, ego: EgoState, n_obs: int, reason: str, t0: float, iterations: int, qps: int) -> Plan:
+    def _fallback(self, ego: EgoState, n_obs: int, reason: str, t0: float, iterations: int, qps: int, counts=(0, 0)) -> Plan:
         cfg = self.config
         veh, dt = cfg.vehicle, cfg.dt
         accels, a = np.empty(cfg.horizon_steps), ego.a
@@ -92,6 +91,7 @@ class BMPC:
             time.perf_counter() - t0,
             iterations,
             qps,
+            *counts,
         )
 
     # -- the controller face --------------------------------------------------------------------
@@ -121,14 +121,10 @@ class BMPC:
             iterations += it
             qps += nq
             if isinstance(best, str):  # a solver fault: brake, and say why
-                plan = self._fallback(ego, len(obs), f"solver fault: {best}", t0, iterations, qps)
-                return replace(plan, windows=counts[0], combinations=counts[1])
+                return self._fallback(ego, len(obs), f"solver fault: {best}", t0, iterations, qps, counts)
             if best is not None:
-                return replace(
-                    self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps), windows=counts[0], combinations=counts[1]
-                )
-        plan = self._fallback(ego, len(obs), "infeasible within the hard bounds", t0, iterations, qps)
-        return replace(plan, windows=counts[0], combinations=counts[1])
+                return self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps, counts)
+        return self._fallback(ego, len(obs), "infeasible within the hard bounds", t0, iterations, qps, counts)
 
     def windows(self, obs: list[np.ndarray]) -> list[Window]:
         """The windows side-fixed mode assigns sides to (merged, see ``collision.merge``)."""
@@ -160,7 +156,9 @@ class BMPC:
                 best, best_sides = res, sides
         return best, best_sides, iterations, qps
 
-    def _plan_from(self, ego, res: QPResult, obs, wins: list[Window], sides, hard: bool, t0: float, iterations: int, qps: int) -> Plan:
+    def _plan_from(
+        self, ego, res: QPResult, obs, wins: list[Window], sides, hard: bool, t0: float, iterations: int, qps: int, counts=(0, 0)
+    ) -> Plan:
         cfg = self.config
         per_obstacle = ["none"] * len(obs)
         for w, side in zip(wins, sides, strict=True):
@@ -184,4 +182,6 @@ class BMPC:
             solve_time_s=time.perf_counter() - t0,
             iterations=iterations,
             qps=qps,
+            windows=counts[0],
+            combinations=counts[1],
         )

@@ -227,6 +227,7 @@ class CompiledQP:
         offsets = self._param_prob.var_id_to_col
         self._ix = offsets[model.x.id], offsets[model.v.id], offsets[model.a.id]
         self._n_eq = int(data["dims"].zero)
+        self._theta_buf = np.zeros(start)
 
     def _apply(self, theta: np.ndarray):
         values = {p.id: theta[s].reshape(p.shape) if p.shape else theta[s][0] for p, s in zip(self._params, self._slices, strict=True)}
@@ -234,8 +235,12 @@ class CompiledQP:
         return sp.csc_array(P), np.asarray(q, dtype=float), float(d), sp.csc_array(A), np.asarray(b, dtype=float)
 
     def theta(self, qp: QPInput) -> np.ndarray:
+        """The parameter vector, in the compiled order (the same values as ``Model.values``)."""
         values = self.model.values(qp)
-        return np.concatenate([np.atleast_1d(values[p]) for p in self._params]).astype(float)
+        out = self._theta_buf
+        for p, sl in zip(self._params, self._slices, strict=True):
+            out[sl] = values[p]
+        return out.copy()
 
     def result(self, qp: QPInput, theta: np.ndarray, z: np.ndarray, obj: float, iters: int, status: str) -> QPResult:
         """A QPResult from the solver's z and objective (without d(theta) and the constant of J)."""
@@ -302,7 +307,6 @@ class DaqpQP(CompiledQP):
         self._Epinv = vt[:rank].T @ np.diag(1.0 / sv[:rank]) @ u[:, :rank].T  # (nz, m_eq)
         P = self._P.toarray()
         P = P + np.triu(P, 1).T  # cvxpy hands the upper triangle
-        self._Pfull = P
         N, Ep = self._N, self._Epinv
         self._H = N.T @ P @ N
         self._GN = G @ N
@@ -313,6 +317,9 @@ class DaqpQP(CompiledQP):
         self._fT = N.T @ (P @ zpB + self._Q)
         self._h0 = self._b0[m_eq:] - G @ zp0
         self._hT = self._B[m_eq:] - G @ zpB
+        # mostly zeros (a bound parameter moves one row): sparse products per solve
+        sparse = lambda m: sp.csr_array(np.where(np.abs(m) > 1e-14 * max(1.0, np.abs(m).max()), m, 0.0))  # noqa: E731
+        self._fT, self._hT, self._zpB, self._Psp, self._Qsp = map(sparse, (self._fT, self._hT, zpB, P, self._Q))
         self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
         self._solver = daqp.Model()
         settings = self._solver.settings
@@ -352,7 +359,7 @@ class DaqpQP(CompiledQP):
             self._ready = False
             return _infeasible(m.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
         z = self._zp0 + self._zpB @ theta + self._N @ y
-        obj = 0.5 * z @ self._Pfull @ z + (self._q0 + self._Q @ theta) @ z
+        obj = 0.5 * z @ (self._Psp @ z) + (self._q0 + self._Qsp @ theta) @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
 
 
