@@ -7,7 +7,8 @@ row active), ``active`` (at least one active, solved within the comfortable limi
 
 - ``predictor``: the hybrid predictor's ``update`` (all calls; ``gap_start`` the calls where a gap
   starts and the gap model is evaluated);
-- ``bmpc_side_fixed``: ``BMPC.plan`` end to end, from EgoState to Plan, every combination;
+- ``bmpc_side_fixed``: ``BMPC.plan`` end to end, from EgoState to Plan, every combination, with
+  the backend of ``mpc.solver`` (DAQP by default; ``--set mpc.solver=clarabel`` for the reference);
 - ``clarabel_floor``: the same QPs (the same number per step, same bounds) built by hand as
   matrices once and solved through the Clarabel Python API, updating q and b in place;
 - ``bmpc_mixed_integer``: ``BMPC(mode="mixed-integer")`` on a seeded sample per class;
@@ -129,15 +130,16 @@ def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_sampl
     sf = blocks["bmpc_side_fixed"]
     targets = {
         "predictor median <= 0.5 ms": (blocks["predictor"]["all"].get("median_ms"), 0.5),
-        "side-fixed free median <= 1.5 ms": (sf["free"].get("median_ms"), 1.5),
-        "side-fixed active median <= 3 ms": (sf["active"].get("median_ms"), 3.0),
+        "side-fixed free median <= 0.5 ms": (sf["free"].get("median_ms"), 0.5),
+        "side-fixed active median <= 1 ms": (sf["active"].get("median_ms"), 1.0),
     }
     for c in CLASSES:
-        targets[f"side-fixed {c} p99 <= 6 ms"] = (sf[c].get("p99_ms"), 6.0)
-        targets[f"side-fixed {c} <= 1.5x floor"] = (ratio.get(c), 1.5)
+        targets[f"side-fixed {c} p99 <= 3 ms"] = (sf[c].get("p99_ms"), 3.0)
+        targets[f"side-fixed {c} <= 1.5x the Clarabel floor"] = (ratio.get(c), 1.5)
     return {
         "scenario": {
             "source": f"bmpc simulate --seed {seed} --n {n} (B-MPC steps)",
+            "solver": cfg.mpc.solver,
             "steps": len(capture.steps),
             "per_class": {c: len(v) for c, v in by_class.items()},
             "mode_rule": cfg.predictor.mode_rule,

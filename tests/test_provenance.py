@@ -235,3 +235,13 @@ def test_view_refusals(tmp_path, run):
         busy.listen()
         port = busy.getsockname()[1]
         assert_user_error(run_cli("view", str(run), "--web", "--port", str(port)), f"--port {port}", "in use")
+
+
+def test_one_worker_and_two_give_the_same_report(run, tmp_path, model_file):
+    copy = tmp_path / "two"
+    shutil.copytree(run, copy)
+    one = tmp_path / "one"
+    assert run_cli("simulate", "--n", str(N), "--out", str(one), "--model", str(model_file), "--workers", "1").returncode == 0
+    for folder in (one, copy):
+        assert run_cli("report", str(folder)).returncode == 0
+    assert _report_csvs(one) == _report_csvs(copy)
