@@ -261,8 +261,9 @@ class FastQP(CompiledQP):
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         settings.presolve_enable = False  # keeps data updates allowed
-        # tighter than the defaults (1e-8): the reference for the DAQP path, whose active-set solution is exact
-        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+        # far tighter than the defaults (1e-8): the reference for the DAQP path, whose active-set solution is exact
+        # (at 1e-10 a closed-loop episode drifted by 3e-5 m/s^2; at 1e-12 Clarabel sometimes stops for lack of progress)
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = settings.tol_ktratio = 1e-11
         self._solver = clarabel.DefaultSolver(self._P, self._q0.copy(), self._A, self._b0.copy(), self._cones, settings)
 
     def solve(self, qp: QPInput) -> QPResult:
