@@ -22,7 +22,7 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 
 test: lint
-	$(BIN)/pytest -q --durations=8
+	$(BIN)/pytest -q -n 2 --dist loadfile --durations=10
 
 # The property tests with the long hypothesis profile (>= 10,000 examples per property).
 test-long: $(STAMP)

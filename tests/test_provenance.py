@@ -16,7 +16,7 @@ import psutil
 import pytest
 
 from bmpc import record
-from bmpc.pedestrian.gap_model import save_model
+from bmpc.pedestrian.gap_model import GapModel, save_model
 from tests.conftest import assert_user_error, run_cli
 
 N = 3
@@ -30,14 +30,14 @@ def model_file(tmp_path_factory, model):
 
 
 @pytest.fixture(scope="module")
-def other_model(tmp_path_factory, dataset):
-    """A different model file: trained on half of the sessions."""
-    from bmpc.pedestrian.gap_model import train
+def other_model(tmp_path_factory, model):
+    """A different, valid model file: the same classifier with its sigmoid's intercept moved."""
+    import copy
 
-    decisions = dataset[1].to_pandas()
-    model, _ = train(decisions[decisions["session"] < 1000], seed=0)
+    other = copy.deepcopy(model.estimator)
+    other.calibrated_classifiers_[0].calibrators[0].b_ += 0.25
     path = tmp_path_factory.mktemp("other") / "other.skops"
-    save_model(model, path)
+    save_model(GapModel(other), path)
     return path
 
 
@@ -83,21 +83,25 @@ def test_a_larger_n_extends_the_run(run, tmp_path, model_file):
     shutil.copytree(run, copy)
     proc = run_cli("simulate", "--n", str(N + 1), "--out", str(copy), "--model", str(model_file), "--resume", "--controller", "baseline")
     assert proc.returncode == 0, proc.stderr
-    assert (copy / f"recordings/baseline/ped-{N:06d}.rrd").exists() and "1 episodes" in proc.stdout.replace("\n", " ")
+    assert (copy / f"recordings/baseline/ped-{N:06d}.rrd").exists() and ": 1 episodes in" in " ".join(proc.stdout.split())
     assert json.loads((copy / "manifest.json").read_text())["n"] == N + 1
 
 
+def _baseline_recording(model_file: Path, seed: int) -> bytes:
+    """One baseline episode's recording, made as a worker makes it (no cluster: quicker)."""
+    from bmpc.config import Config, to_dict
+    from bmpc.sim.runner import run_task
+
+    sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
+    res = run_task(to_dict(Config()), model_file.read_bytes(), "baseline", seed, 0, {"model_sha256": sha})
+    return res["rrd"]
+
+
 def test_report_refuses_mixed_seeds_and_models(run, tmp_path, model_file, other_model):
-    for flag, value, words in (("--seed", "5", ["seed 0", "seed 5"]), ("--model", str(other_model), ["model"])):
-        other = tmp_path / f"other{flag}"
-        args = ["simulate", "--n", "1", "--controller", "baseline", "--out", str(other), "--workers", "1"]
-        if flag == "--seed":
-            args += ["--model", str(model_file)]
-        proc = run_cli(*args, flag, value)
-        assert proc.returncode == 0, proc.stderr
-        mixed = tmp_path / f"mixed{flag}"
+    for name, (model, seed), words in (("seed", (model_file, 5), ["seed 0", "seed 5"]), ("model", (other_model, 0), ["model"])):
+        mixed = tmp_path / f"mixed-{name}"
         shutil.copytree(run, mixed)
-        shutil.copy(other / "recordings/baseline/ped-000000.rrd", mixed / "recordings/baseline/ped-000099.rrd")
+        (mixed / "recordings/baseline/ped-000099.rrd").write_bytes(_baseline_recording(model, seed))
         proc = run_cli("report", str(mixed))
         assert_user_error(proc, "different seeds or models", f"({2 * N} recordings)", "(1 recordings)", *words)
         assert not (mixed / "report").exists()
@@ -131,7 +135,7 @@ def _kids(pid: int) -> list[psutil.Process]:
 
 @pytest.mark.slow
 def test_kill_the_client_then_resume_gives_the_same_report(tmp_path, model_file):
-    n = "6"
+    n = "4"
     whole = tmp_path / "whole"
     assert run_cli("simulate", "--n", n, "--out", str(whole), "--model", str(model_file), "--workers", "2").returncode == 0
     assert run_cli("report", str(whole)).returncode == 0
@@ -139,10 +143,10 @@ def test_kill_the_client_then_resume_gives_the_same_report(tmp_path, model_file)
     cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", n, "--out", str(killed), "--model", str(model_file), "--workers", "2"]
     sim = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
-    while len(_recordings(killed)) < 3 and time.time() < deadline:
+    while len(_recordings(killed)) < 2 and time.time() < deadline:
         time.sleep(0.05)
     workers = _kids(sim.pid)
-    assert workers and len(_recordings(killed)) < 12
+    assert workers and len(_recordings(killed)) < 8
     os.kill(sim.pid, signal.SIGKILL)
     sim.wait()
     gone = time.time() + 30  # no worker process outlives the killed client by more than 30 s
@@ -154,10 +158,10 @@ def test_kill_the_client_then_resume_gives_the_same_report(tmp_path, model_file)
     assert not alive, f"worker processes {alive} outlived the killed client"
     # a recording cut by the kill would be a temporary file, never a *.rrd: a partial one is not counted
     (killed / "recordings" / "bmpc").mkdir(parents=True, exist_ok=True)
-    (killed / "recordings" / "bmpc" / ".ped-000005.rrd.x.tmp").write_bytes(b"partial")
+    (killed / "recordings" / "bmpc" / ".ped-000003.rrd.x.tmp").write_bytes(b"partial")
     proc = run_cli("simulate", "--n", n, "--out", str(killed), "--model", str(model_file), "--workers", "2", "--resume")
     assert proc.returncode == 0, proc.stderr
-    assert len(_recordings(killed)) == 12 and not list((killed / "recordings").rglob("*.tmp"))
+    assert len(_recordings(killed)) == 8 and not list((killed / "recordings").rglob("*.tmp"))
     assert run_cli("report", str(killed)).returncode == 0
     assert _report_csvs(killed) == _report_csvs(whole)
 

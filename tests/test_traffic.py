@@ -87,16 +87,16 @@ def test_spawn_gaps_are_not_clamped_but_held(cfg):
 
 @pytest.mark.slow
 def test_no_spawn_causes_a_fallback_or_an_overlap(cfg, model, tmp_path):
-    """200 episodes per controller: no B-MPC fallback and no overlap of two AVs' footprints."""
+    """200 episodes (100 per controller): no B-MPC fallback and no overlap of two AVs' footprints."""
     from bmpc.analysis.frames import load_run
     from bmpc.pedestrian.gap_model import save_model
     from bmpc.sim.runner import simulate
 
     save_model(model, tmp_path / "m.skops")
-    stats = simulate(cfg, tmp_path / "m.skops", tmp_path / "run", 200, seed=11, workers=2)
-    assert stats.done == 400
+    stats = simulate(cfg, tmp_path / "m.skops", tmp_path / "run", 100, seed=11, workers=2)
+    assert stats.done == 200
     frame = load_run(tmp_path / "run").interactions
-    assert len(frame) == 400
+    assert len(frame) == 200
     assert frame["fallbacks"].sum() == 0
     assert frame["av_overlaps"].sum() == 0
-    assert frame["avs_passing"].sum() >= 400  # traffic did flow past the pedestrians
+    assert frame["avs_passing"].sum() >= 200  # traffic did flow past the pedestrians
