@@ -1,5 +1,6 @@
 """Nothing mixed, nothing lost: provenance, resume and report refusals, kill-and-resume, bad input."""
 
+import contextlib
 import hashlib
 import json
 import os
@@ -202,12 +203,19 @@ def test_bad_input(tmp_path, run, model_file):
     assert _snapshot(no_manifest) == before
 
 
-def test_an_empty_folder_resumes(tmp_path, model_file):
+def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
     (tmp_path / "empty").mkdir()
-    for folder in (tmp_path / "empty", tmp_path / "absent"):
-        proc = run_cli("simulate", "--n", "1", "--controller", "baseline", "--out", str(folder), "--model", str(model_file), "--resume")
-        assert proc.returncode == 0, proc.stderr
-        assert len(_recordings(folder)) == 1
+    with socket.socket() as dashboard_port:  # Dask's default dashboard port taken: still no port warning
+        dashboard_port.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        with contextlib.suppress(OSError):
+            dashboard_port.bind(("127.0.0.1", 8787))
+            dashboard_port.listen()
+        for folder in (tmp_path / "empty", tmp_path / "absent"):
+            args = ["simulate", "--n", "1", "--controller", "baseline", "--out", str(folder), "--model", str(model_file), "--resume"]
+            proc = run_cli(*args)
+            assert proc.returncode == 0, proc.stderr
+            assert len(_recordings(folder)) == 1
+            assert "8787" not in proc.stderr and "already in use" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
 
 
 def test_foreign_and_truncated_recordings(tmp_path, run):
