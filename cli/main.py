@@ -204,6 +204,9 @@ def simulate_cmd(
             progress.stop()
             print(f"interrupted: finished episodes are kept in {run_dir}; run again with --resume", file=sys.stderr)
             raise typer.Exit(130) from None
+    if stats.done == 0:
+        out.print(f"{run_dir}: all {stats.skipped} episodes already there; nothing to run")
+        return
     per_ep = stats.episode_s / max(stats.done, 1)
     per_step = 1e3 * stats.episode_s / max(stats.steps, 1)
     overhead = 100 * stats.record_s / max(stats.episode_s, 1e-9)
