@@ -19,8 +19,7 @@ import pandas as pd
 from bmpc.analysis.definitions import interaction
 from bmpc.config import Config, from_dict
 from bmpc.errors import InputError
-from bmpc.record import Recording, read
-from bmpc.sim.runner import RECORDINGS
+from bmpc.record import RECORDINGS, Recording, read
 
 
 @dataclass

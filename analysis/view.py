@@ -18,8 +18,7 @@ from urllib.parse import quote
 import rerun.blueprint as rrb
 
 from bmpc.errors import InputError
-from bmpc.record import APP_ID, PLOTS
-from bmpc.sim.runner import recording_path
+from bmpc.record import APP_ID, PLOTS, recording_path
 
 
 def blueprint() -> rrb.Blueprint:

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import json
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +45,52 @@ from rerun.chunk import Chunk, ChunkStore
 
 from bmpc.config import Config, to_dict
 from bmpc.errors import InputError
-from bmpc.sim.episode import EpisodeLog
+
+# The run-folder layout: DIR/manifest.json and DIR/recordings/<controller>/ped-<index:06d>.rrd.
+MANIFEST = "manifest.json"
+RECORDINGS = "recordings"
+
+
+def recording_path(run_dir: Path, controller: str, index: int) -> Path:
+    return Path(run_dir) / RECORDINGS / controller / f"ped-{index:06d}.rrd"
+
+
+# -- what the simulator logs and ``encode`` writes -----------------------------------------------
+
+
+@dataclass
+class AVTrack:
+    """One AV's logged steps."""
+
+    spawn_t: float
+    t: list[float] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)
+    a: list[float] = field(default_factory=list)
+    jerk: list[float] = field(default_factory=list)
+    status: list[str] = field(default_factory=list)
+    state: list[str] = field(default_factory=list)
+    sides: list[str] = field(default_factory=list)
+    cost: list[float] = field(default_factory=list)
+    solve_time_s: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    windows: list[int] = field(default_factory=list)
+    combinations: list[int] = field(default_factory=list)
+    arrival_t: float | None = None
+
+
+@dataclass
+class EpisodeLog:
+    meta: dict
+    t: list[float] = field(default_factory=list)
+    truth: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state")})
+    estimate: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state", "p_cross", "gap_p")})
+    boxes: list[np.ndarray] = field(default_factory=list)  # per step (n, 4) retained rectangles
+    avs: dict[int, AVTrack] = field(default_factory=dict)
+    events: list[dict] = field(default_factory=list)
+    wall_time_s: float = 0.0
+    control_steps: int = 0
+
 
 APP_ID = "bmpc"
 TIMELINE = "sim_time"

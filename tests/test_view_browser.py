@@ -17,8 +17,8 @@ import pytest
 from PIL import Image
 
 from bmpc import record
+from bmpc.record import recording_path
 from bmpc.sim.episode import run_episode
-from bmpc.sim.runner import recording_path
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = [

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -33,45 +32,12 @@ from bmpc.control import BMPC, BaselineFSM, EgoState, Plan
 from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.pedestrian.predictor import Prediction, Predictor
+from bmpc.record import AVTrack, EpisodeLog
 from bmpc.seeding import streams
 from bmpc.traffic import TrafficStream
 
 CONTROLLERS = ("bmpc", "baseline")
 PREDICTION_STRIDE = 5  # rows of the horizon kept in the recording: every 0.5 s
-
-
-@dataclass
-class AVTrack:
-    """One AV's logged steps."""
-
-    spawn_t: float
-    t: list[float] = field(default_factory=list)
-    x: list[float] = field(default_factory=list)
-    v: list[float] = field(default_factory=list)
-    a: list[float] = field(default_factory=list)
-    jerk: list[float] = field(default_factory=list)
-    status: list[str] = field(default_factory=list)
-    state: list[str] = field(default_factory=list)
-    sides: list[str] = field(default_factory=list)
-    cost: list[float] = field(default_factory=list)
-    solve_time_s: list[float] = field(default_factory=list)
-    iterations: list[int] = field(default_factory=list)
-    windows: list[int] = field(default_factory=list)
-    combinations: list[int] = field(default_factory=list)
-    arrival_t: float | None = None
-
-
-@dataclass
-class EpisodeLog:
-    meta: dict
-    t: list[float] = field(default_factory=list)
-    truth: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state")})
-    estimate: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state", "p_cross", "gap_p")})
-    boxes: list[np.ndarray] = field(default_factory=list)  # per step (n, 4) retained rectangles
-    avs: dict[int, AVTrack] = field(default_factory=dict)
-    events: list[dict] = field(default_factory=list)
-    wall_time_s: float = 0.0
-    control_steps: int = 0
 
 
 class _Obstacles:

@@ -30,16 +30,11 @@ from pathlib import Path
 from bmpc.config import Config, config_hash, from_dict, to_dict
 from bmpc.errors import InputError
 from bmpc.io import write_bytes_atomic
+from bmpc.record import MANIFEST, RECORDINGS, recording_path
 from bmpc.sim.episode import CONTROLLERS
 
-MANIFEST = "manifest.json"
-RECORDINGS = "recordings"
 MAX_WORKERS = 256
 DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
-
-
-def recording_path(run_dir: Path, controller: str, index: int) -> Path:
-    return Path(run_dir) / RECORDINGS / controller / f"ped-{index:06d}.rrd"
 
 
 # -- on the workers ------------------------------------------------------------------------------
