@@ -227,7 +227,7 @@ class CompiledQP:
         offsets = self._param_prob.var_id_to_col
         self._ix = offsets[model.x.id], offsets[model.v.id], offsets[model.a.id]
         self._n_eq = int(data["dims"].zero)
-        self._theta_buf = np.zeros(start)
+        self._n_theta = start
 
     def _apply(self, theta: np.ndarray):
         values = {p.id: theta[s].reshape(p.shape) if p.shape else theta[s][0] for p, s in zip(self._params, self._slices, strict=True)}
@@ -237,10 +237,10 @@ class CompiledQP:
     def theta(self, qp: QPInput) -> np.ndarray:
         """The parameter vector, in the compiled order (the same values as ``Model.values``)."""
         values = self.model.values(qp)
-        out = self._theta_buf
+        out = np.empty(self._n_theta)
         for p, sl in zip(self._params, self._slices, strict=True):
             out[sl] = values[p]
-        return out.copy()
+        return out
 
     def result(self, qp: QPInput, theta: np.ndarray, z: np.ndarray, obj: float, iters: int, status: str) -> QPResult:
         """A QPResult from the solver's z and objective (without d(theta) and the constant of J)."""
@@ -304,11 +304,10 @@ class DaqpQP(CompiledQP):
         E, G = A[:m_eq], A[m_eq:]
         u, sv, vt = np.linalg.svd(E)
         rank = int((sv > 1e-10 * sv[0]).sum())
-        self._N = vt[rank:].T  # (nz, dof)
-        self._Epinv = vt[:rank].T @ np.diag(1.0 / sv[:rank]) @ u[:, :rank].T  # (nz, m_eq)
+        self._N = N = vt[rank:].T  # (nz, dof)
+        Ep = vt[:rank].T @ np.diag(1.0 / sv[:rank]) @ u[:, :rank].T  # (nz, m_eq): E^+
         P = self._P.toarray()
         P = P + np.triu(P, 1).T  # cvxpy hands the upper triangle
-        N, Ep = self._N, self._Epinv
         self._H = N.T @ P @ N
         self._GN = G @ N
         # z_p = Ep e, with e = b[:m_eq] = b0 + B theta (first rows); f = N'(P z_p + q); h = b[m_eq:] - G z_p
@@ -322,6 +321,7 @@ class DaqpQP(CompiledQP):
         sparse = lambda m: sp.csr_array(np.where(np.abs(m) > 1e-14 * max(1.0, np.abs(m).max()), m, 0.0))  # noqa: E731
         self._fT, self._hT, self._zpB, self._Psp, self._Qsp = map(sparse, (self._fT, self._hT, zpB, P, self._Q))
         self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
+        self._lower = np.full(self._GN.shape[0], -1e30)  # one-sided rows: G N y <= h
         self._solver = daqp.Model()
         settings = self._solver.settings
         settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
@@ -333,10 +333,9 @@ class DaqpQP(CompiledQP):
         theta = self.theta(qp)
         f = self._f0 + self._fT @ theta
         h = self._h0 + self._hT @ theta
-        lower = np.full_like(h, -1e30)
         try:
             if not self._ready:
-                flag, _ = self._solver.setup(self._H, f, self._GN, h, lower)
+                flag, _ = self._solver.setup(self._H, f, self._GN, h, self._lower)
                 if flag < 0:
                     raise RuntimeError(f"setup exit flag {flag}")
                 self._ready = True
