@@ -35,57 +35,74 @@ import numpy as np
 import pandas as pd
 
 from bmpc.config import Config
+from bmpc.frame import Frame
 from bmpc.record import Recording
+from bmpc.vehicle import footprint_distance
 
 SLOW_ACCEL = -0.5  # [m/s^2] "slows": acceleration below this
 SLOW_WINDOW = (-5.0, 1.0)  # [s] relative to the walk start
-
-
-def footprint_distance(cfg: Config, av_x: np.ndarray, ped_x: np.ndarray, ped_y: np.ndarray) -> np.ndarray:
-    veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2
-    dx = np.maximum(np.abs(av_x - ped_x) - (veh.length / 2 + half_b), 0.0)
-    dy = np.maximum(np.abs(ped_y - cfg.road.lane_center_y) - (veh.width / 2 + half_b), 0.0)
-    return np.hypot(dx, dy)
 
 
 def _first(times: np.ndarray, default: float = np.nan) -> float:
     return float(times[0]) if len(times) else default
 
 
-def interaction(cfg: Config, rec: Recording) -> dict:
-    """The interaction row of one recording (see the module docstring)."""
-    meta, ped, avs, ev = rec.meta, rec.pedestrian, rec.avs, rec.events
+EPISODE_FIELDS = ("n_avs", "time_capped", "fallbacks", "av_overlaps", "max_windows", "max_combinations")
+"""Row fields that belong to the episode (the same on every pedestrian's row): count them once per episode."""
+
+
+def interactions(cfg: Config, rec: Recording) -> list[dict]:
+    """One interaction row per pedestrian of the recording, in order of their id."""
+    return [interaction(cfg, rec, int(j)) for j in rec.peds["ped"]]
+
+
+def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
+    """The interaction row of pedestrian ``ped`` of one recording (see the module docstring).
+
+    Positions are tested in the pedestrian's own frame (``bmpc.frame``: the decision zone, the
+    sidewalk, the AV lane they leave), distances to the AVs in the world."""
+    meta, avs, ev = rec.meta, rec.avs, rec.events
+    info = rec.peds.set_index("ped").loc[ped]
+    frame = Frame.of(cfg, str(info["side"]), int(info["direction"]))
+    track = rec.pedestrian[rec.pedestrian["ped"] == ped]
     road, half_l, half_b = cfg.road, cfg.vehicle.length / 2, cfg.pedestrian.body_size / 2
-    t, px, py = ped["t"].to_numpy(), ped["x"].to_numpy(), ped["y"].to_numpy()
-    walk_start = float(meta.get("walk_start", np.nan))
+    t, px, py = track["t"].to_numpy(), track["x"].to_numpy(), track["y"].to_numpy()
+    lx, ly = frame.x(px), frame.y(py)  # as the paper's pedestrian
+    walk_start = float(info["walk_start"])
     crossed = bool(np.isfinite(walk_start))
-    exit_t = float(meta.get("ped_exit_t", np.nan))
+    exit_t = float(info["exit_t"])
     exit_t = exit_t if np.isfinite(exit_t) else float(t[-1])
-    in_zone = (px >= road.decision_zone_start) & (px <= road.decision_zone_end) & (py < road.near_curb_y)
+    in_zone = (lx >= road.decision_zone_start) & (lx <= road.decision_zone_end) & (ly < road.near_curb_y)
     n_events = len(ev)
+    mine_ev = ev[ev["ped"] == ped] if n_events else ev
     row = {
         "controller": meta["controller"],
         "index": int(meta["index"]),
-        "intent": bool(meta["intent"]),
+        "ped": ped,
+        "side": str(info["side"]),
+        "direction": int(info["direction"]),
+        "intent": bool(info["intent"]),
         "crossed": crossed,
-        "accepted_gap": float(meta.get("accepted_gap", np.nan)),
+        "accepted_gap": float(info["accepted_gap"]),
         "walk_start": walk_start,
         "n_avs": int(meta["n_avs"]),
         "avs_passing": 0,
         "time_capped": bool(meta["time_capped"]),
-        "collisions": int((ev["kind"] == "collision").sum()) if n_events else 0,
+        "collisions": int((mine_ev["kind"] == "collision").sum()) if n_events else 0,
         "fallbacks": int((ev["kind"] == "fallback").sum()) if n_events else 0,
         "av_overlaps": int((ev["kind"] == "av_overlap").sum()) if n_events else 0,
         "max_windows": int(avs["windows"].max()) if "windows" in avs and len(avs) else 0,
         "max_combinations": int(avs["combinations"].max()) if "combinations" in avs and len(avs) else 0,
     }
-    if avs.empty:
+    if avs.empty or not len(t):
         return row
     ped_at = pd.Series(np.arange(len(t)), index=np.round(t, 6))
     steps = avs.assign(k=ped_at.reindex(np.round(avs["t"].to_numpy(), 6)).to_numpy())
     steps = steps[np.isfinite(steps["k"])]
     k = steps["k"].to_numpy(dtype=int)
     steps = steps.assign(dist=footprint_distance(cfg, steps["x"].to_numpy(), px[k], py[k]), passed=steps["x"].to_numpy() + half_l < px[k])
+    if steps.empty:
+        return row
     row["avs_passing"] = count_passing(steps, exit_t)
     entered = t[in_zone]
     zone_entry = _first(entered, float(t[0]))
@@ -93,17 +110,17 @@ def interaction(cfg: Config, rec: Recording) -> dict:
         at_walk = steps[np.isclose(steps["t"], walk_start) & ~steps["passed"]]
         av = int(at_walk.loc[at_walk["x"].idxmin(), "av"]) if len(at_walk) else int(steps.loc[steps["dist"].idxmin(), "av"])
         origin = walk_start
-        left = t[(t > walk_start) & (py - half_b > road.lane_y[1])]
+        left = t[(t > walk_start) & (ly - half_b > frame.lane_y(cfg)[1])]
         end_ped = _first(left, float(t[-1]))
     else:
         zone_steps = steps[in_zone[steps["k"].to_numpy(dtype=int)]]
         pool = zone_steps if len(zone_steps) else steps
         av = int(pool.loc[pool["dist"].idxmin(), "av"])
         origin = zone_entry
-        end_ped = _first(t[(t > zone_entry) & (px > road.decision_zone_end)], float(t[-1]))
+        end_ped = _first(t[(t > zone_entry) & (lx > road.decision_zone_end)], float(t[-1]))
     t_start = origin
     if meta["controller"] == "bmpc" and n_events:
-        pred = ev.loc[(ev["kind"] == "walk_predicted") & (ev["av"] == av), "t"]
+        pred = mine_ev.loc[(mine_ev["kind"] == "walk_predicted") & (mine_ev["av"] == av), "t"]
         if len(pred):
             t_start = min(t_start, float(pred.min()))
     mine = steps[steps["av"] == av]

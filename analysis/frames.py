@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from bmpc.analysis.definitions import interaction
+from bmpc.analysis.definitions import interactions
 from bmpc.config import Config, from_dict
 from bmpc.errors import InputError
 from bmpc.record import RECORDINGS, Recording, read
@@ -26,9 +26,9 @@ from bmpc.record import RECORDINGS, Recording, read
 class RunFrames:
     config: Config
     config_hash: str
-    interactions: pd.DataFrame  # one row per (controller, index)
+    interactions: pd.DataFrame  # one row per (controller, index, ped)
     av_steps: pd.DataFrame  # one row per AV step: controller, index, av, t, x, v, a, jerk, ...
-    decisions: pd.DataFrame  # one row per gap offered to a deciding pedestrian: controller, index, t, gap, accepted
+    decisions: pd.DataFrame  # one row per gap offered to a deciding pedestrian: controller, index, ped, t, gap, accepted
     skipped: list[str]
     seed: int = 0
     model_sha256: str = "unknown"
@@ -73,9 +73,9 @@ def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[
         listing = "; ".join(f"seed {seed}, model {model[:12]} ({n} recordings)" for (seed, model), n in groups.items())
         raise InputError(f"{run_dir}: recordings of config {chosen} come from different seeds or models: {listing}")
     cfg = from_dict(json.loads(recs[0].meta["config"]))
-    rows = [interaction(cfg, r) for r in recs]
+    rows = [row for r in recs for row in interactions(cfg, r)]
     av_steps = pd.concat([r.avs.assign(controller=r.meta["controller"], index=int(r.meta["index"])) for r in recs], ignore_index=True)
-    frame = pd.DataFrame(rows).sort_values(["controller", "index"], ignore_index=True)
+    frame = pd.DataFrame(rows).sort_values(["controller", "index", "ped"], ignore_index=True)
     seed, model = provenance(recs[0].meta)
     return RunFrames(cfg, chosen, frame, av_steps, decisions(recs), skipped, seed, model, n_read)
 
@@ -97,6 +97,7 @@ def decisions(recs: list[Recording]) -> pd.DataFrame:
                     {
                         "controller": r.meta["controller"],
                         "index": int(r.meta["index"]),
+                        "ped": d["ped"].to_numpy(dtype=int),
                         "t": d["t"].to_numpy(dtype=float),
                         "gap": d["value"].to_numpy(dtype=float),
                         "accepted": d["accepted"].to_numpy(dtype=bool),
@@ -104,5 +105,5 @@ def decisions(recs: list[Recording]) -> pd.DataFrame:
                 )
             )
     if not parts:
-        return pd.DataFrame(columns=["controller", "index", "t", "gap", "accepted"])
-    return pd.concat(parts, ignore_index=True).sort_values(["controller", "index", "t"], ignore_index=True)
+        return pd.DataFrame(columns=["controller", "index", "ped", "t", "gap", "accepted"])
+    return pd.concat(parts, ignore_index=True).sort_values(["controller", "index", "t", "ped"], ignore_index=True)

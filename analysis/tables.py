@@ -45,33 +45,52 @@ CONTROLLERS = ("bmpc", "baseline")
 N_BOOT = 2000
 
 
-def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT) -> tuple[float, float, float]:
-    """Mean and 95 % percentile-bootstrap interval (nan when there are no values)."""
+def bootstrap_ci(
+    values: np.ndarray, rng: np.random.Generator, n_boot: int = N_BOOT, groups: np.ndarray | None = None
+) -> tuple[float, float, float]:
+    """Mean and 95 % percentile-bootstrap interval (nan when there are no values).
+
+    ``groups`` (one label per value, e.g. the episode): resample whole groups (a cluster
+    bootstrap), since the pedestrians of one episode share its traffic. With one value per group
+    this is the plain bootstrap, draw for draw."""
     v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
+    finite = np.isfinite(v)
+    v = v[finite]
     if len(v) == 0:
         return (np.nan, np.nan, np.nan)
-    means = v[rng.integers(0, len(v), size=(n_boot, len(v)))].mean(axis=1)
+    codes = None
+    if groups is not None:
+        _, codes, counts = np.unique(np.asarray(groups)[finite], return_inverse=True, return_counts=True)
+        if (counts == 1).all():
+            codes = None
+    if codes is None:
+        means = v[rng.integers(0, len(v), size=(n_boot, len(v)))].mean(axis=1)
+    else:
+        sums, n = np.bincount(codes, weights=v), np.bincount(codes).astype(float)
+        idx = rng.integers(0, len(sums), size=(n_boot, len(sums)))
+        means = sums[idx].sum(axis=1) / n[idx].sum(axis=1)
     return float(v.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: float = 2.0) -> pd.DataFrame:
+    """Table III. Rows are per pedestrian; the episode's own counts (``EPISODE_FIELDS``) once per episode."""
     rows = {}
     for c in CONTROLLERS:
         f = frame[frame["controller"] == c]
+        e = f.drop_duplicates("index")  # one row per episode
         d = decisions[decisions["controller"] == c] if decisions is not None else pd.DataFrame({"gap": [], "accepted": []})
         rows[c] = {
             "pedestrians": len(f),
             "AVs (passing the pedestrian)": int(f["avs_passing"].sum()),
-            "AVs simulated": int(f["n_avs"].sum()),
+            "AVs simulated": int(e["n_avs"].sum()),
             "crossings (accepted gaps)": int(f["crossed"].sum()),
             "without crossing intent": int((~f["intent"]).sum()),
             "collisions": int(f["collisions"].sum()),
-            "fallbacks": int(f["fallbacks"].sum()),
-            "AV-AV overlaps": int(f["av_overlaps"].sum()),
+            "fallbacks": int(e["fallbacks"].sum()),
+            "AV-AV overlaps": int(e["av_overlaps"].sum()),
             "most active windows in one step": int(f["max_windows"].max()) if len(f) else 0,
             "most side combinations in one step": int(f["max_combinations"].max()) if len(f) else 0,
-            "time-capped episodes": int(f["time_capped"].sum()),
+            "time-capped episodes": int(e["time_capped"].sum()),
             "gaps offered to deciding pedestrians": len(d),
             f"gaps offered shorter than t_min = {t_min:g} s": int((d["gap"] < t_min).sum()),
             "shortest gap offered [s]": round(float(d["gap"].min()), 2) if len(d) else np.nan,
@@ -84,10 +103,16 @@ def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: fl
 
 
 def paired(frame: pd.DataFrame, metric: str, mask: pd.Series | None = None) -> pd.DataFrame:
-    """B-MPC and baseline values of ``metric`` side by side, one row per episode index."""
+    """B-MPC and baseline values of ``metric`` side by side, one row per (episode index, pedestrian)."""
     f = frame if mask is None else frame[mask]
-    wide = f.pivot_table(index="index", columns="controller", values=metric, aggfunc="first")
+    keys = ["index", "ped"] if "ped" in f else ["index"]
+    wide = f.pivot_table(index=keys, columns="controller", values=metric, aggfunc="first")
     return wide.reindex(columns=list(CONTROLLERS)).dropna()
+
+
+def episodes_of(pairs: pd.DataFrame) -> np.ndarray:
+    """The episode of each row of ``paired`` (the bootstrap resamples whole episodes)."""
+    return pairs.index.get_level_values("index").to_numpy()
 
 
 def table4(frame: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
@@ -98,10 +123,11 @@ def table4(frame: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         for m in METRICS:
             row = {"group": group, "metric": m, "unit": UNITS[m]}
             for c in CONTROLLERS:
-                vals = frame.loc[mask & (frame["controller"] == c), m].to_numpy()
-                row[f"{c}_mean"], row[f"{c}_lo"], row[f"{c}_hi"] = bootstrap_ci(vals, rng)
+                sel = frame[mask & (frame["controller"] == c)]
+                row[f"{c}_mean"], row[f"{c}_lo"], row[f"{c}_hi"] = bootstrap_ci(sel[m].to_numpy(), rng, groups=sel["index"].to_numpy())
             pairs = paired(frame, m, mask)
-            row["diff_mean"], row["diff_lo"], row["diff_hi"] = bootstrap_ci((pairs["bmpc"] - pairs["baseline"]).to_numpy(), rng)
+            diff = (pairs["bmpc"] - pairs["baseline"]).to_numpy()
+            row["diff_mean"], row["diff_lo"], row["diff_hi"] = bootstrap_ci(diff, rng, groups=episodes_of(pairs))
             row["pairs"] = len(pairs)
             row["paper_bmpc"], row["paper_baseline"] = PAPER_IV[group][m]
             rows.append(row)
@@ -113,7 +139,7 @@ def slowing_before(frame: pd.DataFrame, rng: np.random.Generator) -> dict:
     cross = frame[(frame["controller"] == "bmpc") & frame["crossed"]]
     lead = cross["slow_lead"].to_numpy(dtype=float)
     before = (np.isfinite(lead) & (lead < 0)).astype(float)
-    share, lo, hi = bootstrap_ci(before, rng)
+    share, lo, hi = bootstrap_ci(before, rng, groups=cross["index"].to_numpy())
     defined = lead[np.isfinite(lead)]
     median = float(np.median(defined)) if len(defined) else np.nan
     return {"n": len(lead), "share": share, "lo": lo, "hi": hi, "median": median, "n_slowing": len(defined)}
@@ -152,7 +178,7 @@ def claims(frame: pd.DataFrame, t4: pd.DataFrame, seed: int = 0) -> pd.DataFrame
         )
     abs_a = frame.assign(abs_a=frame["a_m"].abs())
     pairs = paired(abs_a, "abs_a")
-    m, lo, hi = bootstrap_ci((pairs["bmpc"] - pairs["baseline"]).to_numpy(), rng)
+    m, lo, hi = bootstrap_ci((pairs["bmpc"] - pairs["baseline"]).to_numpy(), rng, groups=episodes_of(pairs))
     rows.append(
         (
             "abs_a_m",

@@ -209,6 +209,8 @@ class Traffic:
 class Sim:
     time_cap: float = _f(120.0, 10, 10000, "an episode ends here at the latest [s]")
     synth_sessions: int = _f(2000, 1, 10**7, "default number of synthesized training sessions [-]")
+    pedestrians: int = _f(1, 1, 64, "pedestrians per episode: the first at t = 0 (the paper's one), the others arriving later [-]")
+    arrival_window: float = _f(30.0, 0, 10000, "the other pedestrians arrive at times ~ U(0, arrival_window) [s]")
 
 
 @dataclass(frozen=True)

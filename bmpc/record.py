@@ -3,26 +3,31 @@
 The simulator turns an ``EpisodeLog`` into one .rrd recording (``encode``); the analysis reads the
 same names back into pandas (``read``). Everything is written in columns (``Chunk.from_columns``,
 the chunk-level twin of ``send_columns``), one chunk per entity at the end of an episode, not one
-call per scalar per step.
+call per scalar per step. This module imports nothing from ``bmpc.sim``.
 
-Timeline ``sim_time`` (seconds since the pedestrian appeared). Entities:
+Schema version ``SCHEMA_VERSION`` (in ``episode``); ``read`` refuses recordings of any other
+version. Timeline ``sim_time`` (seconds since the first pedestrian appeared). Entities (``<j>``: a
+pedestrian of the episode, 0 the first; ``<id>``: an AV):
 
 | path | kind | content |
 |---|---|---|
-| ``episode`` | static AnyValues | seed, index, controller, config_hash, config (JSON), intent, accepted_gap, walk_start, n_avs, ... |
+| ``episode`` | static AnyValues | schema_version, seed, index, controller, config_hash, config (JSON), pedestrians, n_avs, ... |
+| ``pedestrians/<j>/info`` | static AnyValues | intent, speed, side, direction, arrival_t, accepted_gap, walk_start, exit_t |
 | ``world/scene/{road,lane,crosswalk,decision_zone}`` | static Boxes2D | the map, for the viewer |
-| ``world/pedestrian/true`` | Boxes2D | the true body |
-| ``world/pedestrian/estimate`` | Points2D | the filtered position |
-| ``world/prediction`` | Boxes2D | retained predicted rectangles, every 0.5 s of the horizon |
+| ``world/pedestrians/<j>/true`` | Boxes2D | the true body |
+| ``world/pedestrians/<j>/estimate`` | Points2D | the filtered position |
+| ``world/pedestrians/<j>/prediction`` | Boxes2D | retained predicted rectangles, every 0.5 s of the horizon |
 | ``world/avs/<id>`` | Boxes2D | AV footprint and, as a second box, its uncertainty box |
-| ``pedestrian/true`` | AnyValues | x, y, vx, vy, state |
-| ``pedestrian/estimate`` | AnyValues | x, y, vx, vy, state, p_cross, gap_p |
+| ``pedestrians/<j>/true`` | AnyValues | x, y, vx, vy, state (world frame) |
+| ``pedestrians/<j>/estimate`` | AnyValues | x, y, vx, vy, state, p_cross, gap_p |
 | ``avs/<id>`` | AnyValues | x v a jerk status controller_state sides cost solve_time_s iterations windows combinations spawn_t arrival_t |
 | ``plots/{speed,accel,solve_time_ms}/<id>`` | Scalars | time series for the viewer |
-| ``events/<kind>`` | TextLog + AnyValues | gap_start, decision, walk_predicted, collision, fallback, av_overlap (av, value) |
+| ``events/<kind>`` | TextLog + AnyValues | gap_start decision walk_predicted collision fallback av_overlap: av ped value accepted |
 
-``windows``: active windows of the step before merging; ``combinations``: side combinations solved
-for after merging (``bmpc.control.collision.merge``); both 0 for the baseline.
+A pedestrian is logged from their arrival to the end of the episode. ``windows``: active windows of
+the step before merging; ``combinations``: side combinations solved for after merging
+(``bmpc.control.collision.merge``); both 0 for the baseline. ``side`` (near/far) and
+``direction`` (+1/-1 along x) give the pedestrian's frame (``bmpc.frame``).
 
 Recording ids are deterministic (``<controller>-<seed>-<index>``); Rerun's row ids carry wall-clock
 time, so two runs with the same seed give recordings with identical *content* (what ``read``
@@ -79,33 +84,59 @@ class AVTrack:
     arrival_t: float | None = None
 
 
+@dataclass(frozen=True)
+class Event:
+    """Something that happened at time ``t``: who (an AV, a pedestrian, or both; -1 for none),
+    a value (its unit depends on the kind, see ``EVENT_KINDS``) and a line of text."""
+
+    kind: str
+    t: float
+    av: int = -1
+    ped: int = -1
+    value: float = float("nan")
+    text: str = ""
+    accepted: bool = False  # decisions only: the gap was accepted
+
+
 @dataclass
-class EpisodeLog:
-    meta: dict
+class PedTrack:
+    """One pedestrian's logged steps (world frame) and facts."""
+
+    info: dict  # intent, speed, side, direction, arrival_t, accepted_gap, walk_start, exit_t
     t: list[float] = field(default_factory=list)
     truth: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state")})
     estimate: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state", "p_cross", "gap_p")})
     boxes: list[np.ndarray] = field(default_factory=list)  # per step (n, 4) retained rectangles
+
+
+@dataclass
+class EpisodeLog:
+    meta: dict
+    peds: dict[int, PedTrack] = field(default_factory=dict)
     avs: dict[int, AVTrack] = field(default_factory=dict)
-    events: list[dict] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
     wall_time_s: float = 0.0
     control_steps: int = 0
+
+    def count(self, kind: str) -> int:
+        return sum(e.kind == kind for e in self.events)
 
 
 APP_ID = "bmpc"
 TIMELINE = "sim_time"
 EPISODE = "episode"
 SCENE = "world/scene"
-PED_TRUE_BOX = "world/pedestrian/true"
-PED_EST_POINT = "world/pedestrian/estimate"
-PREDICTION = "world/prediction"
+SCHEMA_VERSION = 2  # 1: one pedestrian under pedestrian/ (no version recorded); 2: pedestrians/<j>/
+PED_WORLD = "world/pedestrians"  # /<j>/{true,estimate,prediction}
 AV_BOX = "world/avs"
-PED_TRUE = "pedestrian/true"
-PED_EST = "pedestrian/estimate"
+PEDS = "pedestrians"  # /<j>/{info,true,estimate}
+PED_INFO = ("intent", "speed", "side", "direction", "arrival_t", "accepted_gap", "walk_start", "exit_t")
 AVS = "avs"
 PLOTS = "plots"
 EVENTS = "events"
 EVENT_KINDS = ("gap_start", "decision", "walk_predicted", "collision", "fallback", "av_overlap")
+"""value: gap_start the gap model's p; decision the gap [s]; walk_predicted p_cross; collision and
+fallback the AV's speed [m/s]; av_overlap the centre spacing [m]."""
 AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations", "windows", "combinations")
 # Rerun keys AnyValues components by name across entities: the controller's state gets its own name.
 AV_STATE_FIELD = "controller_state"
@@ -160,22 +191,27 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         out.append(Chunk.from_columns(entity, _time(times), columns))
 
     values = {k: [v] for k, v in meta.items()}
+    values["schema_version"] = [SCHEMA_VERSION]
     out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[json.dumps(to_dict(cfg), sort_keys=True)])))
     out += _scene(cfg)
-    t = np.asarray(log.t)
     half_b = cfg.pedestrian.body_size / 2
-    tr, est = log.truth, log.estimate
-    send(PED_TRUE, t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
-    send(PED_EST, t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
-    centers = np.stack([tr["x"], tr["y"]], axis=1)
-    send(PED_TRUE_BOX, t, rr.Boxes2D.columns(centers=centers, half_sizes=np.full((len(t), 2), half_b)))
-    send(PED_EST_POINT, t, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
-    boxes = np.concatenate(log.boxes) if log.boxes else np.zeros((0, 4))
-    columns = rr.Boxes2D.columns(
-        centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
-        half_sizes=np.stack([(boxes[:, 1] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 2]) / 2], axis=1),
-    )
-    send(PREDICTION, t, columns.partition([len(b) for b in log.boxes]))
+    for j, ped in log.peds.items():
+        t = np.asarray(ped.t)
+        out.append(Chunk.from_columns(f"{PEDS}/{j}/info", [], rr.AnyValues.columns(**{k: [ped.info[k]] for k in PED_INFO})))
+        if not len(t):
+            continue
+        tr, est = ped.truth, ped.estimate
+        send(f"{PEDS}/{j}/true", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
+        send(f"{PEDS}/{j}/estimate", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
+        centers = np.stack([tr["x"], tr["y"]], axis=1)
+        send(f"{PED_WORLD}/{j}/true", t, rr.Boxes2D.columns(centers=centers, half_sizes=np.full((len(t), 2), half_b)))
+        send(f"{PED_WORLD}/{j}/estimate", t, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
+        boxes = np.concatenate(ped.boxes) if ped.boxes else np.zeros((0, 4))
+        columns = rr.Boxes2D.columns(
+            centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
+            half_sizes=np.stack([(boxes[:, 1] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 2]) / 2], axis=1),
+        )
+        send(f"{PED_WORLD}/{j}/prediction", t, columns.partition([len(b) for b in ped.boxes]))
     veh = cfg.vehicle
     for av_id, track in log.avs.items():
         if not track.t:
@@ -191,14 +227,18 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         for name, series in (("speed", fields["v"]), ("accel", fields["a"]), ("solve_time_ms", fields["solve_time_s"] * 1e3)):
             send(f"{PLOTS}/{name}/{av_id}", ta, rr.Scalars.columns(scalars=series))
     for kind in EVENT_KINDS:
-        evs = [e for e in log.events if e["kind"] == kind]
+        evs = [e for e in log.events if e.kind == kind]
         if not evs:
             continue
-        te = [e["t"] for e in evs]
-        send(f"{EVENTS}/{kind}", te, rr.TextLog.columns(text=[e["text"] for e in evs]))
-        extra = {"av": np.array([e["av"] for e in evs]), "value": np.array([e["value"] for e in evs], dtype=float)}
+        te = [e.t for e in evs]
+        send(f"{EVENTS}/{kind}", te, rr.TextLog.columns(text=[e.text for e in evs]))
+        extra = {
+            "av": np.array([e.av for e in evs]),
+            "ped": np.array([e.ped for e in evs]),
+            "value": np.array([e.value for e in evs], dtype=float),
+        }
         if kind == "decision":
-            extra["accepted"] = np.array([e["accepted"] for e in evs])
+            extra["accepted"] = np.array([e.accepted for e in evs])
         send(f"{EVENTS}/{kind}", te, rr.AnyValues.columns(**extra))
     return out
 
@@ -212,9 +252,10 @@ class Recording:
 
     path: Path
     meta: dict
-    pedestrian: pd.DataFrame  # t, x, y, vx, vy, state, est_x, ..., p_cross, gap_p
+    pedestrian: pd.DataFrame  # ped, t, x, y, vx, vy, state, est_x, ..., p_cross, gap_p
     avs: pd.DataFrame  # av, t, x, v, a, jerk, status, state, sides, cost, solve_time_s, iterations, spawn_t, arrival_t
-    events: pd.DataFrame  # t, kind, av, value, accepted
+    events: pd.DataFrame  # kind, t, av, ped, value, accepted
+    peds: pd.DataFrame  # one row per pedestrian: ped and PED_INFO
 
 
 def _column(batch: pa.RecordBatch, name: str) -> np.ndarray:
@@ -250,33 +291,43 @@ def read(path: Path) -> Recording:
         raise
     except Exception as exc:  # rerun raises several types for unreadable files
         raise InputError(f"{path}: not a readable Rerun recording ({type(exc).__name__})") from None
-    parts: dict[str, list[pd.DataFrame]] = {PED_TRUE: [], PED_EST: [], AVS: [], EVENTS: []}
+    parts: dict[str, list[pd.DataFrame]] = {"true": [], "estimate": [], "info": [], AVS: [], EVENTS: []}
     meta: dict | None = None
     for ch in chunks:
         entity = ch.entity_path.lstrip("/")
-        head = entity.split("/")[0]
+        head, *rest = entity.split("/")
         if entity == EPISODE:
             row = _frame(ch.to_record_batch()).iloc[0]
             meta = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
-        elif entity in (PED_TRUE, PED_EST):
-            parts[entity].append(_frame(ch.to_record_batch()))
+        elif head == PEDS and len(rest) == 2 and rest[1] in parts:
+            frame = _frame(ch.to_record_batch())
+            frame.insert(0, "ped", int(rest[0]))
+            parts[rest[1]].append(frame)
         elif head == AVS:
             frame = _frame(ch.to_record_batch()).rename(columns={AV_STATE_FIELD: "state"})
-            frame.insert(0, "av", int(entity.split("/")[1]))
+            frame.insert(0, "av", int(rest[0]))
             parts[AVS].append(frame)
         elif head == EVENTS:
             batch = ch.to_record_batch()
             if "value" in batch.schema.names:  # the AnyValues half; the TextLog half is for the viewer
                 frame = _frame(batch)
-                frame.insert(0, "kind", entity.split("/")[1])
+                frame.insert(0, "kind", rest[0])
                 parts[EVENTS].append(frame)
     if meta is None or "config_hash" not in meta:
         raise InputError(f"{path}: not a bmpc recording (no '{EPISODE}' entity)")
-    if not parts[PED_TRUE] or not parts[PED_EST]:
+    version = meta.get("schema_version", 1)
+    if version != SCHEMA_VERSION:
+        raise InputError(
+            f"{path}: recording schema version {version}, this bmpc reads version {SCHEMA_VERSION}; "
+            "re-run `bmpc simulate` into a new folder"
+        )
+    if not parts["true"] or not parts["estimate"] or not parts["info"]:
         raise InputError(f"{path}: recording has no pedestrian data (truncated?)")
-    true = pd.concat(parts[PED_TRUE], ignore_index=True)
-    est = pd.concat(parts[PED_EST], ignore_index=True).add_prefix("est_").rename(columns={"est_t": "t"})
-    ped = true.merge(est, on="t", how="outer").sort_values("t", ignore_index=True)
+    true = pd.concat(parts["true"], ignore_index=True)
+    est = pd.concat(parts["estimate"], ignore_index=True).add_prefix("est_").rename(columns={"est_t": "t", "est_ped": "ped"})
+    ped = true.merge(est, on=["ped", "t"], how="outer").sort_values(["ped", "t"], ignore_index=True)
+    peds = pd.concat(parts["info"], ignore_index=True).sort_values("ped", ignore_index=True)
     avs = pd.concat(parts[AVS], ignore_index=True).sort_values(["av", "t"], ignore_index=True) if parts[AVS] else pd.DataFrame()
-    events = pd.concat(parts[EVENTS], ignore_index=True) if parts[EVENTS] else pd.DataFrame(columns=["kind", "t", "av", "value"])
-    return Recording(path, meta, ped, avs, events)
+    columns = ["kind", "t", "av", "ped", "value"]
+    events = pd.concat(parts[EVENTS], ignore_index=True) if parts[EVENTS] else pd.DataFrame(columns=columns)
+    return Recording(path, meta, ped, avs, events, peds)

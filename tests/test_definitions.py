@@ -49,11 +49,29 @@ def _avs(rows: dict[int, dict]) -> pd.DataFrame:
     return pd.concat(parts, ignore_index=True)
 
 
+PED_KEYS = ("intent", "accepted_gap", "walk_start", "exit_t")
+
+
 def _rec(controller: str, meta: dict, ped_x, ped_y, avs: pd.DataFrame, events: list[tuple]) -> Recording:
-    ped = pd.DataFrame({"t": T, "x": np.asarray(ped_x, float), "y": np.asarray(ped_y, float)})
-    ev = pd.DataFrame(events, columns=["kind", "t", "av", "value"]) if events else pd.DataFrame(columns=["kind", "t", "av", "value"])
-    base = {"controller": controller, "index": 0, "time_capped": False, "accepted_gap": np.nan, "walk_start": np.nan}
-    return Recording(Path("hand-built.rrd"), {**base, **meta}, ped, avs, ev)
+    """A one-pedestrian recording; ``meta`` holds the episode's and pedestrian 0's facts."""
+    ped = pd.DataFrame({"ped": 0, "t": T, "x": np.asarray(ped_x, float), "y": np.asarray(ped_y, float)})
+    columns = ["kind", "t", "av", "value"]
+    ev = pd.DataFrame(events, columns=columns) if events else pd.DataFrame(columns=columns)
+    ev["ped"] = 0
+    info = {"ped": 0, "side": "near", "direction": 1, "arrival_t": 0.0, "accepted_gap": np.nan, "walk_start": np.nan}
+    info |= {k: v for k, v in meta.items() if k in PED_KEYS}
+    episode = {"controller": controller, "index": 0, "time_capped": False} | {k: v for k, v in meta.items() if k not in PED_KEYS}
+    return Recording(Path("hand-built.rrd"), episode, ped, avs, ev, pd.DataFrame([info]))
+
+
+def mirrored(rec: Recording, side: str, direction: int) -> Recording:
+    """The pedestrian's track mirrored to another origin (``bmpc.frame``); the AVs unchanged."""
+    from bmpc.config import Config
+    from bmpc.frame import Frame
+
+    fr = Frame.of(Config(), side, direction)
+    ped = rec.pedestrian.assign(x=fr.x(rec.pedestrian["x"].to_numpy()), y=fr.y(rec.pedestrian["y"].to_numpy()))
+    return Recording(rec.path, rec.meta, ped, rec.avs, rec.events, rec.peds.assign(side=side, direction=direction))
 
 
 def crossing(controller: str) -> Recording:
@@ -78,7 +96,7 @@ def crossing(controller: str) -> Recording:
         }
     )
     events = [("walk_predicted", 4.0, 1, 0.6), ("walk_predicted", 1.0, 0, 0.5), ("collision", 10.0, 1, 10.0)]
-    meta = {"intent": True, "walk_start": 6.0, "accepted_gap": 3.5, "n_avs": 3, "ped_exit_t": 10.0}
+    meta = {"intent": True, "walk_start": 6.0, "accepted_gap": 3.5, "n_avs": 3, "exit_t": 10.0}
     return _rec(controller, meta, px, py, avs, events if controller == "bmpc" else events[2:])
 
 
@@ -87,7 +105,7 @@ def no_intent(controller: str) -> Recording:
     AV 0 (x = 60 - 6 t) comes nearest at t = 6; the B-MPC AV predicted a walk at t = 1."""
     avs = _avs({0: {"x": 60 - 6 * T, "v": np.full(11, 6.0), "arrival": 30.0}})
     events = [("walk_predicted", 1.0, 0, 0.4)] if controller == "bmpc" else []
-    meta = {"intent": False, "n_avs": 1, "ped_exit_t": 10.0}
+    meta = {"intent": False, "n_avs": 1, "exit_t": 10.0}
     return _rec(controller, meta, -5 + T, np.full(11, -4.0), avs, events)
 
 
@@ -125,8 +143,24 @@ def test_no_intent(cfg):
     assert bm["v_m"] == pytest.approx(6.0)
     assert bm["avs_passing"] == 1  # AV 0 at 60 - 6 t passes the pedestrian (x = -5 + t) at t = 10: 0 + 2.25 < 5
     early = no_intent("bmpc")
-    early.meta["ped_exit_t"] = 9.0  # the pedestrian left the scene before the AV passed: not counted
+    early.peds.loc[0, "exit_t"] = 9.0  # the pedestrian left the scene before the AV passed: not counted
     assert interaction(cfg, early)["avs_passing"] == 0
+
+
+@pytest.mark.parametrize("side,direction", [("near", 1), ("near", -1), ("far", 1), ("far", -1)])
+def test_the_decision_zone_is_mirrored_with_the_pedestrian(cfg, side, direction):
+    """The no-intent walk from every origin: in the zone t = 2..6 of their own walk, out at t = 7."""
+    row = interaction(cfg, mirrored(no_intent("baseline"), side, direction))
+    assert row["side"] == side and row["direction"] == direction
+    assert row["origin"] == 2.0 and row["t_end"] == 7.0 and row["t_int"] == 5.0
+
+
+def test_a_far_side_crossing_is_measured_in_the_world(cfg):
+    """From the far sidewalk (y mirrored: the walk ends at y = -0.5, inside the AV lane): the window
+    runs to the end, and d_ped at t = 10 is dy = |-0.5 + 1.75| - 1.15 = 0.1 (near side: 1.1)."""
+    row = interaction(cfg, mirrored(crossing("baseline"), "far", 1))
+    assert row["av"] == 1 and row["t_start"] == 6.0 and row["t_end"] == 10.0
+    assert row["d_ped"] == pytest.approx(0.1)
 
 
 def test_verdict_rules():

@@ -27,7 +27,7 @@ def fig7(cfg, model, bmpc_ctrl):
 
 def _interacting_av(log):
     """The AV whose gap the pedestrian accepted: the nearest one approaching at the walk start."""
-    ws = log.meta["walk_start"]
+    ws = log.peds[0].info["walk_start"]
     best = None
     for av, tr in log.avs.items():
         t = np.asarray(tr.t)
@@ -39,9 +39,10 @@ def _interacting_av(log):
 
 def test_fig7_bmpc_slows_before_the_walk_and_accelerates_before_the_lane_is_clear(cfg, fig7):
     log = fig7["bmpc"]
-    ws = log.meta["walk_start"]
-    assert log.meta["intent"] and np.isfinite(ws)
-    truth_t, truth_y, state = np.asarray(log.t), np.asarray(log.truth["y"]), np.asarray(log.truth["state"])
+    ped = log.peds[0]
+    ws = ped.info["walk_start"]
+    assert ped.info["intent"] and np.isfinite(ws)
+    truth_t, truth_y, state = np.asarray(ped.t), np.asarray(ped.truth["y"]), np.asarray(ped.truth["state"])
     assert (state[truth_t < ws] == 2).sum() >= 10  # waited at least a second
     av = _interacting_av(log)
     t, a = np.asarray(av.t), np.asarray(av.a)
@@ -50,12 +51,12 @@ def test_fig7_bmpc_slows_before_the_walk_and_accelerates_before_the_lane_is_clea
     left_lane = truth_t[(truth_y - cfg.pedestrian.body_size / 2 > cfg.road.lane_y[1]) & (truth_t > ws)][0]
     first_accel = t[(a > 0) & (t > first_slow)][0]
     assert first_accel < left_lane
-    assert not [e for e in log.events if e["kind"] == "collision"]
+    assert not log.count("collision")
 
 
 def test_fig7_baseline_reacts_only_once_the_pedestrian_walks(fig7):
     log = fig7["baseline"]
-    ws = log.meta["walk_start"]
+    ws = log.peds[0].info["walk_start"]
     for tr in log.avs.values():
         t, a = np.asarray(tr.t), np.asarray(tr.a)
         assert (a[t <= ws] >= -0.5).all()  # no braking for the pedestrian before they walk
@@ -66,10 +67,11 @@ def test_fig7_baseline_reacts_only_once_the_pedestrian_walks(fig7):
 def test_common_random_numbers_and_reproducibility(cfg, model, bmpc_ctrl, fig7):
     again = run_episode(cfg, model, "bmpc", *FIG7, bmpc_ctrl)
     first = fig7["bmpc"]
-    assert again.t == first.t and again.truth == first.truth
+    assert again.peds[0].t == first.peds[0].t and again.peds[0].truth == first.peds[0].truth
     assert [tr.a for tr in again.avs.values()] == [tr.a for tr in first.avs.values()]
     base = fig7["baseline"]
-    assert base.meta["intent"] == first.meta["intent"] and base.meta["ped_speed"] == first.meta["ped_speed"]
+    same = ("intent", "speed", "side", "direction", "arrival_t")
+    assert [base.peds[0].info[k] for k in same] == [first.peds[0].info[k] for k in same]
     spawn = lambda log: [(tr.spawn_t, tr.x[0]) for tr in log.avs.values()][:2]  # noqa: E731
     assert spawn(base) == spawn(first)
 
@@ -84,9 +86,12 @@ def test_recording_schema_rows_and_verify(cfg, tmp_path, fig7):
     rows: dict[str, int] = {}
     for ch in RrdReader(path).store().stream().to_chunks():
         rows[ch.entity_path.lstrip("/")] = rows.get(ch.entity_path.lstrip("/"), 0) + ch.num_rows
-    n = len(log.t)
-    for entity in (record.PED_TRUE, record.PED_EST, record.PED_TRUE_BOX, record.PED_EST_POINT, record.PREDICTION):
-        assert rows[entity] == n, entity
+    n = len(log.peds[0].t)
+    for entity in ("true", "estimate"):
+        assert rows[f"{record.PEDS}/0/{entity}"] == n, entity
+    for entity in ("true", "estimate", "prediction"):
+        assert rows[f"{record.PED_WORLD}/0/{entity}"] == n, entity
+    assert rows[f"{record.PEDS}/0/info"] == 1
     for scene in ("road", "lane", "crosswalk", "decision_zone"):
         assert rows[f"{record.SCENE}/{scene}"] == 1
     assert rows[record.EPISODE] == 1
@@ -95,13 +100,14 @@ def test_recording_schema_rows_and_verify(cfg, tmp_path, fig7):
         assert rows[f"{record.AV_BOX}/{av}"] == len(tr.t)
         for plot in ("speed", "accel", "solve_time_ms"):
             assert rows[f"{record.PLOTS}/{plot}/{av}"] == len(tr.t)
-    kinds = {e["kind"] for e in log.events}
+    kinds = {e.kind for e in log.events}
     assert {"gap_start", "decision", "walk_predicted"} <= kinds
     for kind in kinds:
-        assert rows[f"{record.EVENTS}/{kind}"] == 2 * sum(e["kind"] == kind for e in log.events)  # text + values
+        assert rows[f"{record.EVENTS}/{kind}"] == 2 * log.count(kind)  # text + values
     back = record.read(path)
-    assert back.meta["index"] == 34 and back.meta["controller"] == "bmpc" and back.meta["intent"]
-    assert len(back.pedestrian) == n and np.allclose(back.pedestrian["x"], log.truth["x"])
+    assert back.meta["index"] == 34 and back.meta["controller"] == "bmpc" and back.meta["schema_version"] == record.SCHEMA_VERSION
+    assert bool(back.peds.loc[0, "intent"]) and back.peds.loc[0, "side"] == "near" and back.peds.loc[0, "direction"] == 1
+    assert len(back.pedestrian) == n and np.allclose(back.pedestrian["x"], log.peds[0].truth["x"])
     assert len(back.avs) == sum(len(tr.t) for tr in log.avs.values())
     assert set(back.avs.columns) >= {"av", "t", "x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations"}
 

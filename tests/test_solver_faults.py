@@ -123,8 +123,8 @@ def test_episode_goes_on_and_the_recording_shows_the_fault(cfg, model, tmp_path)
 
     ctrl.solve_qp = sometimes_faulty
     log = run_episode(cfg, model, "bmpc", 0, 3, ctrl)
-    faults = [e for e in log.events if e["kind"] == "fallback"]
-    assert faults and all("iteration limit" in e["text"] for e in faults)
+    faults = [e for e in log.events if e.kind == "fallback"]
+    assert faults and all("iteration limit" in e.text for e in faults)
     assert not log.meta["time_capped"] and log.meta["n_avs"] >= 2
     path = tmp_path / "faulty.rrd"
     path.write_bytes(record.encode(cfg, log))

@@ -7,7 +7,10 @@ a = -v^2 / (2 dist_stop): in Yield when that is within the comfortable decelerat
 the comfortable jerk limits; otherwise in Hard Stop, with the hard bounds. With InCW = 0 it
 accelerates back to v_ref (Accelerate) or holds it (Maintain Speed). A car-following term keeps the
 spacing L + gap_0 + h v to the AV ahead. The baseline ignores the predicted rectangles: it reacts
-only to the pedestrians' current estimates. One instance per AV (it keeps its FSM state).
+only to the pedestrians' current estimates (x, y, vx, vy[, crossing sign]): the sign is +1 for a
+pedestrian from the near sidewalk (crossing toward +y, the default) and -1 for one from the far
+sidewalk, for whom the test is mirrored (``bmpc.frame``). It yields to every pedestrian whose InCW is
+set. One instance per AV (it keeps its FSM state).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 
 from bmpc.config import Config
 from bmpc.control.types import EgoState, Plan, rollout, validate
+from bmpc.frame import Frame
 
 
 class BaselineFSM:
@@ -27,13 +31,15 @@ class BaselineFSM:
         self.state = "maintain"
 
     def in_crosswalk(self, ego: EgoState, ped: np.ndarray) -> bool:
-        """InCW for one pedestrian estimate (x, y, vx, vy)."""
+        """InCW for one pedestrian estimate (x, y, vx, vy[, crossing sign])."""
         cfg = self.config
         road, half_body = cfg.road, cfg.pedestrian.body_size / 2
-        x, y, _, vy = ped
+        x, y, _, vy = ped[:4]
+        frame = Frame.of(cfg, "far" if len(ped) > 4 and ped[4] < 0 else "near")
+        y, vy = frame.y(y), frame.vy(vy)  # as if from the near sidewalk
         ahead = x + half_body < ego.x - cfg.vehicle.length / 2  # not yet reached by the AV's front
         walking = vy > cfg.baseline.cross_vy or y > road.near_curb_y
-        cleared = y - half_body > road.lane_y[1]
+        cleared = y - half_body > frame.lane_y(cfg)[1]
         return bool(ahead and walking and not cleared)
 
     def plan(

@@ -93,8 +93,8 @@ def validate(
     peds = []
     for i, p in enumerate(pedestrians):
         arr = np.asarray(p, dtype=float)
-        if arr.shape != (4,) or not np.isfinite(arr).all():
-            raise ValueError(f"pedestrian {i} must be 4 finite numbers (x, y, vx, vy), got {p!r}")
+        if arr.shape not in ((4,), (5,)) or not np.isfinite(arr).all():
+            raise ValueError(f"pedestrian {i} must be 4 or 5 finite numbers (x, y, vx, vy[, crossing sign]), got {p!r}")
         peds.append(arr)
     return ego, obs, lead, peds
 

@@ -22,6 +22,11 @@ and lengthened by 0.25 s per metre from the crosswalk centre:
 
     mu = L / S_p + t_s - 0.5 speed - 1.2 (1 - exp(-wait / 8)) + 0.25 |x|.
 
+Frames. All of the above is in the pedestrian's own frame (``bmpc.frame``): a pedestrian who
+walks toward -x, or starts on the far sidewalk, is this one mirrored. Gaps are measured in the
+world (the AVs always drive toward -x). A far-side pedestrian has the other lanes to cross before
+the AV lane, so their L covers ``Frame.lanes_to_clear`` lanes.
+
 Calibration: with t_s = 1.025 s, a pedestrian walking at 1.25 m/s, 0.5 m from the curb at the
 crosswalk centre who has not waited has t_c ~ N(4.0 s, 2.5 s^2): the mean and variance of the
 pedestrian gaps reported by Feliciani et al. (2017). No hidden per-person trait enters the
@@ -36,17 +41,19 @@ import numpy as np
 from scipy.special import ndtr
 
 from bmpc.config import Config
+from bmpc.frame import NEAR, Frame
 from bmpc.pedestrian.features import SpeedWindow, feature_vector
 from bmpc.pedestrian.gaps import GapTracker, gap_duration
 from bmpc.pedestrian.states import State
 
 
-def critical_gap_mean(cfg: Config, features: np.ndarray) -> np.ndarray:
-    """mu(f) [s] for features of shape (..., 5) in ``FEATURES`` order."""
+def critical_gap_mean(cfg: Config, features: np.ndarray, lanes: int = 1) -> np.ndarray:
+    """mu(f) [s] for features of shape (..., 5) in ``FEATURES`` order, for a pedestrian who has
+    ``lanes`` lanes to cross until the AV lane is cleared."""
     p = cfg.pedestrian
     f = np.asarray(features, dtype=float)
     wait, curb, xdist, speed = f[..., 1], f[..., 2], f[..., 3], f[..., 4]
-    clear = np.maximum(curb, 0.0) + cfg.road.lane_width + p.clear_margin
+    clear = np.maximum(curb, 0.0) + lanes * cfg.road.lane_width + p.clear_margin
     return (
         clear / p.walk_speed_nominal
         + p.startup_time
@@ -56,10 +63,10 @@ def critical_gap_mean(cfg: Config, features: np.ndarray) -> np.ndarray:
     )
 
 
-def p_accept_true(cfg: Config, features: np.ndarray) -> np.ndarray:
+def p_accept_true(cfg: Config, features: np.ndarray, lanes: int = 1) -> np.ndarray:
     """The exact probability that a gap is accepted given its Table I features."""
     f = np.asarray(features, dtype=float)
-    return ndtr((f[..., 0] - critical_gap_mean(cfg, f)) / cfg.pedestrian.critical_gap_sd)
+    return ndtr((f[..., 0] - critical_gap_mean(cfg, f, lanes)) / cfg.pedestrian.critical_gap_sd)
 
 
 @dataclass(frozen=True)
@@ -87,11 +94,23 @@ class Decision:
 
 
 class TruePedestrian:
-    """One pedestrian following the ground-truth behaviour; ``step`` advances by one dt."""
+    """One pedestrian following the ground-truth behaviour; ``step`` advances by one dt.
 
-    def __init__(self, cfg: Config, traits: Traits, motion_rng: np.random.Generator, decision_rng: np.random.Generator):
+    ``x, y, vx, vy`` are in the pedestrian's own frame (``frame``); ``position`` and ``velocity``
+    are in the world."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        traits: Traits,
+        motion_rng: np.random.Generator,
+        decision_rng: np.random.Generator,
+        frame: Frame = NEAR,
+    ):
         self.cfg = cfg
         self.traits = traits
+        self.frame = frame
+        self._lanes = frame.lanes_to_clear(cfg)
         self._motion_rng = motion_rng
         self._decision_rng = decision_rng
         self.x = cfg.road.decision_zone_start - cfg.pedestrian.start_distance
@@ -107,27 +126,37 @@ class TruePedestrian:
         self._speed = SpeedWindow(cfg)
         self._speed.push(self.x, self.y)
 
+    @property
+    def position(self) -> tuple[float, float]:
+        """World position [m]."""
+        return self.frame.x(self.x), self.frame.y(self.y)
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """World velocity [m/s]."""
+        return self.frame.vx(self.vx), self.frame.vy(self.vy)
+
     def in_decision_zone(self) -> bool:
         r = self.cfg.road
         return r.decision_zone_start <= self.x <= r.decision_zone_end
 
     def features(self, t: float, av_x: np.ndarray, av_v: np.ndarray) -> np.ndarray:
         wait = 0.0 if self.wait_start is None else t - self.wait_start
-        gap = gap_duration(self.cfg, av_x, av_v, self.x)
+        gap = gap_duration(self.cfg, av_x, av_v, self.frame.x(self.x))
         return feature_vector(self.cfg, gap, wait, self.x, self.y, self._speed.speed())
 
     def step(self, t: float, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> Decision | None:
         """Decide (if a gap starts now), then move from t to t + dt. Returns the decision, if any."""
         cfg, tr = self.cfg, self.traits
         decision = None
-        gap_started = self._gaps.update(av_ids, av_x, self.x)
+        gap_started = self._gaps.update(av_ids, av_x, self.frame.x(self.x))
         deciding = tr.intent and self.state in (State.APPROACH, State.WAIT) and self.in_decision_zone()
         if gap_started and deciding:
             f = self.features(t, av_x, av_v)
-            mu = float(critical_gap_mean(cfg, f))
+            mu = float(critical_gap_mean(cfg, f, self._lanes))
             t_c = mu + cfg.pedestrian.critical_gap_sd * self._decision_rng.standard_normal()
             accepted = bool(f[0] > t_c)
-            decision = Decision(t, f, float(p_accept_true(cfg, f)), accepted)
+            decision = Decision(t, f, float(p_accept_true(cfg, f, self._lanes)), accepted)
             if accepted:
                 self.state, self.accepted_gap, self.walk_start = State.CROSS, float(f[0]), t
             elif self.x >= tr.wait_x:

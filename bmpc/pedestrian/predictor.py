@@ -32,6 +32,12 @@ and the AVs (id, centre x, speed). The predictor
    lane within a few seconds. The rectangle is mean +- k sigma + half the body size
    (k = ``predictor.k_sigma``).
 
+Frames: the automaton above is the paper's pedestrian's (near sidewalk, walking toward +x). The
+predictor infers each pedestrian's frame from their first observation (``bmpc.frame.Frame.infer``:
+the side of the road they are on, walking toward the crosswalk), runs the filter and the automaton
+in that frame, measures gaps in the world, and returns positions, velocities and modes in the
+world.
+
 Which modes become obstacles (``Prediction.retained``, by ``predictor.mode_rule``):
 
 - ``"risk-budget"`` (default): the most probable modes are kept until the probability of the modes
@@ -53,6 +59,7 @@ from filterpy.kalman import KalmanFilter
 
 from bmpc.config import Config
 from bmpc.config import Predictor as PredictorConfig
+from bmpc.frame import Frame
 from bmpc.pedestrian.features import SpeedWindow, feature_vector
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.pedestrian.gaps import GapTracker, gap_duration
@@ -153,11 +160,14 @@ class Prediction:
 
 
 class Predictor:
-    """One pedestrian's predictor. ``update`` once per step with the new observation."""
+    """One pedestrian's predictor. ``update`` once per step with the new observation (world frame).
 
-    def __init__(self, cfg: Config, model: GapModel | None) -> None:
+    ``frame``: the pedestrian's frame; None (default) infers it from the first observation."""
+
+    def __init__(self, cfg: Config, model: GapModel | None, frame: Frame | None = None) -> None:
         self.cfg = cfg
         self.model = model
+        self.frame = frame
         self._tracker = Tracker(cfg)
         self._steps = self._tracker.steps
         self.state = State.APPROACH
@@ -195,6 +205,10 @@ class Predictor:
     def update(self, t: float, z: np.ndarray, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> Prediction:
         cfg = self.cfg
         z = np.asarray(z, dtype=float)
+        if self.frame is None:
+            self.frame = Frame.infer(cfg, z)
+        fr = self.frame
+        z = fr.point(z)  # local from here on; gaps are measured at the world x
         pos, vel = self._tracker.update(z)
         self._speed.push(z[0], z[1])
         prev = self.state
@@ -212,9 +226,9 @@ class Predictor:
             self._slowing = True  # has walked: from now on a drop in speed means stopping
         wait = 0.0 if self._wait_start is None else t - self._wait_start
 
-        gap_started = self._gaps.update(av_ids, av_x, pos[0]) and self._deciding(self.state, pos[0])
+        gap_started = self._gaps.update(av_ids, av_x, fr.x(pos[0])) and self._deciding(self.state, pos[0])
         if gap_started:
-            gap = gap_duration(cfg, av_x, av_v, pos[0])
+            gap = gap_duration(cfg, av_x, av_v, fr.x(pos[0]))
             f = feature_vector(cfg, gap, wait, pos[0], pos[1], self._speed.speed())
             self._gap_p = float(self._p_accept(f[None, :])[0])
             self._gap_t = t
@@ -225,7 +239,11 @@ class Predictor:
             p_now = self._gap_p
         modes = self._propagate(pos, vel, wait, p_now, av_x, av_v)
         p_cross = float(sum(m.probability for m in modes if m.name != "keep"))
-        return Prediction(t, self.state, pos, vel, p_cross, self._gap_p if self._gap_t is not None else float("nan"), gap_started, modes)
+        if fr.mirrored_x or fr.mirrored_y:
+            pos, vel = fr.point(pos), fr.velocity(vel)
+            modes = tuple(Mode(m.name, m.probability, m.states, fr.point(m.mean), fr.cov(m.cov), fr.rects(m.rects)) for m in modes)
+        gap_p = self._gap_p if self._gap_t is not None else float("nan")
+        return Prediction(t, self.state, pos, vel, p_cross, gap_p, gap_started, modes)
 
     def _deciding(self, state: State, x: float) -> bool:
         road = self.cfg.road
@@ -296,10 +314,11 @@ class Predictor:
             order = np.argsort(av_x)
             ax, av = np.asarray(av_x)[order], np.asarray(av_v)[order]
             traj = ax[:, None] - av[:, None] * self._steps[None, :]  # (n_av, N) predicted centres
-            passed = traj + half_l < keep_mean[None, :, 0]
+            fr = self.frame
+            passed = traj + half_l < fr.x(keep_mean[None, :, 0])  # the AVs drive toward -x in the world
             feats, starts = [], []
             for j in range(len(ax)):
-                if ax[j] + half_l < pos[0] or not passed[j].any():
+                if ax[j] + half_l < fr.x(pos[0]) or not passed[j].any():
                     continue
                 k = int(np.argmax(passed[j]))
                 xk = keep_mean[k]
@@ -310,7 +329,9 @@ class Predictor:
                 else:  # the next AV is not in sight: at the earliest it appears at x_spawn now
                     nxt_v = cfg.vehicle.v_ref
                     nxt_x = cfg.traffic.x_spawn - nxt_v * self._steps[k]
-                gap = min(max(nxt_x - half_l - xk[0], 0.0) / nxt_v, cfg.pedestrian.max_gap) if nxt_v > 1e-3 else cfg.pedestrian.max_gap
+                gap = (
+                    min(max(nxt_x - half_l - fr.x(xk[0]), 0.0) / nxt_v, cfg.pedestrian.max_gap) if nxt_v > 1e-3 else cfg.pedestrian.max_gap
+                )
                 waiting = keep_states[k] == int(State.WAIT)
                 if waiting:
                     not_waiting = np.nonzero(keep_states[: k + 1] != int(State.WAIT))[0]

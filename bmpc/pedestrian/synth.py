@@ -1,7 +1,7 @@
 """Synthesized crossing sessions, the stand-in for the paper's virtual-reality data.
 
 A session is one pedestrian (ground-truth behaviour, ``behaviour``) approaching the crosswalk while
-a stream of AVs (``bmpc.traffic``) passes at constant speed: in these sessions the traffic never
+a stream of AVs (``bmpc.traffic``; moving and leaving by ``bmpc.vehicle``) passes at constant speed: in these sessions the traffic never
 yields. Sampled at 1/dt = 10 Hz. Two parquet files come out (schemas in the README):
 ``trajectories.parquet`` (one row per step) and ``gap_decisions.parquet`` (one row per decision).
 """
@@ -23,6 +23,7 @@ from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
 from bmpc.pedestrian.features import FEATURES
 from bmpc.seeding import streams
 from bmpc.traffic import TrafficStream
+from bmpc.vehicle import arrived, step_positions
 
 TRAJECTORY_FILE = "trajectories.parquet"
 DECISION_FILE = "gap_decisions.parquet"
@@ -75,8 +76,8 @@ def run_session(cfg: Config, seed: int, index: int, rows: dict[str, list], decis
                 decisions[name].append(float(value))
             decisions["accepted"].append(d.accepted)
             decisions["p_true"].append(d.p_true)
-        xs = [x - cfg.dt * v for x, v in zip(xs, vs, strict=True)]
-        keep = [i for i, x in enumerate(xs) if x > cfg.road.destination_x]
+        xs = step_positions(cfg.dt, np.array(xs), np.array(vs)).tolist()  # the traffic never yields here
+        keep = [i for i, x in enumerate(xs) if not arrived(cfg, x)]
         ids, xs, vs = [ids[i] for i in keep], [xs[i] for i in keep], [vs[i] for i in keep]
         spawn = stream.poll(t + cfg.dt, (xs[-1], vs[-1]) if xs else None)
         if spawn is not None:

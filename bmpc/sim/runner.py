@@ -72,7 +72,7 @@ def run_task(cfg_data: dict, model_bytes: bytes, controller: str, seed: int, ind
         "pid": os.getpid(),
         "maxrss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,  # Linux: KiB
         "rrd": data,
-        "collisions": sum(e["kind"] == "collision" for e in log.events),
+        "collisions": log.count("collision"),
         "episode_s": log.wall_time_s,
         "record_s": time.perf_counter() - t0,
         "steps": log.control_steps,

@@ -1,0 +1,319 @@
+"""The world of one episode, stepped in the blocks of the paper's Fig. 1: observe -> predict ->
+plan -> move -> events.
+
+Who is in it: a stream of AVs (``bmpc.traffic``, ``bmpc.vehicle.AV``) and ``sim.pedestrians``
+pedestrians. Pedestrian 0 is the paper's: on the near sidewalk at t = 0, walking toward +x, on the
+episode's own random streams (``bmpc.seeding.streams``). Every other pedestrian j has its own
+streams (``pedestrian_streams``), arrives at a time ~ U(0, ``sim.arrival_window``) (at the first step
+at or after it) from one of four origins with equal probability (either end of the near sidewalk,
+either end of the far sidewalk; ``bmpc.frame``), has their own traits and decides independently
+with the ground-truth model.
+
+Each step of dt:
+
+1. *observe*: every pedestrian in the scene is observed at their true position plus Gaussian noise
+   (``predictor.measurement_sd``), labelled with who they are (the AVs know which observation
+   belongs to whom; nothing else of the truth reaches them);
+2. *predict*: one predictor (Kalman filter + hybrid automaton + learned gap model) per pedestrian;
+3. *plan*: every AV, front-most first, is driven by one call, ``controller.plan(ego, rectangles,
+   leader, pedestrians)``, whatever the controller: the retained modes of every pedestrian
+   (``Prediction.retained``) as rectangles (B-MPC uses them), every pedestrian's estimate with
+   their crossing sign (the baseline uses those), and the plan just made by the AV ahead as the
+   ``leader``. The B-MPC instance (a compiled QP) is shared; each AV has its own baseline FSM;
+4. *move*: the pedestrians by the ground-truth behaviour, the AVs by the Euler step;
+5. *events*: collisions (overlap of true footprints, per AV and pedestrian), overlaps of two AVs'
+   footprints (``av_overlap``, which the spawn hold should prevent), arrivals at the destination,
+   new AVs while any pedestrian is still to come or active. Nothing else happens after a collision
+   (both go on), so every episode is complete.
+
+The episode ends when every pedestrian has crossed or walked past the decision zone (``done``) and
+every AV has left, or at ``sim.time_cap`` (then ``time_capped`` is set).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from bmpc.config import Config, config_hash
+from bmpc.control import BMPC, BaselineFSM, EgoState, Plan
+from bmpc.control.types import Controller
+from bmpc.frame import Frame
+from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
+from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.predictor import Prediction, Predictor
+from bmpc.record import AVTrack, EpisodeLog, Event, PedTrack
+from bmpc.seeding import pedestrian_streams, streams
+from bmpc.traffic import TrafficStream
+from bmpc.vehicle import AV, arrived, footprints_overlap, overlaps_leader
+
+CONTROLLERS = ("bmpc", "baseline")
+PREDICTION_STRIDE = 5  # rows of the horizon kept in the recording: every 0.5 s
+ORIGINS = (("near", 1), ("near", -1), ("far", 1), ("far", -1))
+
+
+class Probe(Protocol):
+    """Sees every predictor call and every control step (``bmpc bench`` replays them)."""
+
+    def predicted(self, seconds: float, gap_started: bool) -> None: ...
+
+    def planned(self, ego: EgoState, obstacles: list[np.ndarray], leader: np.ndarray | None, pedestrians: list, plan: Plan) -> None: ...
+
+
+@dataclass
+class Walker:
+    """One pedestrian of the episode: the truth, the AVs' predictor of them, and their log."""
+
+    id: int
+    arrival_t: float
+    truth: TruePedestrian
+    predictor: Predictor
+    measurement: np.random.Generator
+    track: PedTrack
+    present: bool = False
+    prediction: Prediction | None = None
+    exit_t: float | None = None
+
+
+def place_pedestrians(cfg: Config, model: GapModel, seed: int, index: int) -> list[Walker]:
+    """Every pedestrian of episode ``index``, in order of their id (see the module docstring)."""
+    out = []
+    for j in range(cfg.sim.pedestrians):
+        if j == 0:
+            rng = streams(seed, index)
+            arrival, (side, direction) = 0.0, ORIGINS[0]
+        else:
+            rng = pedestrian_streams(seed, index, j)
+            arrival = float(rng.placement.uniform(0.0, cfg.sim.arrival_window))
+            side, direction = ORIGINS[int(rng.placement.integers(len(ORIGINS)))]
+        frame = Frame.of(cfg, side, direction)
+        truth = TruePedestrian(cfg, draw_traits(cfg, rng.traits), rng.motion, rng.decision, frame)
+        info = {"intent": truth.traits.intent, "speed": truth.traits.speed, "side": side, "direction": direction, "arrival_t": arrival}
+        out.append(Walker(j, arrival, truth, Predictor(cfg, model), rng.measurement, PedTrack(info)))
+    return out
+
+
+class Obstacles:
+    """What the controllers get from every pedestrian's prediction at one step."""
+
+    def __init__(self, cfg: Config, walkers: list[Walker]) -> None:
+        self.rects: list[np.ndarray] = []
+        self.owner: list[int] = []  # the pedestrian of each rectangle sequence
+        self.is_cross: list[bool] = []
+        self.pedestrians: list[tuple[float, ...]] = []
+        self.retained: dict[int, tuple] = {}
+        for w in walkers:
+            pred = w.prediction
+            kept = pred.retained(cfg.predictor)
+            self.retained[w.id] = kept
+            self.rects += [m.rects for m in kept]
+            self.owner += [w.id] * len(kept)
+            self.is_cross += [m.name != "keep" for m in kept]
+            sign = w.predictor.frame.crossing_sign
+            self.pedestrians.append((pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1], sign))
+
+
+class World:
+    def __init__(
+        self,
+        cfg: Config,
+        model: GapModel,
+        controller: str,
+        seed: int,
+        index: int,
+        bmpc: BMPC | None = None,
+        probe: Probe | None = None,
+    ) -> None:
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        self.cfg, self.kind, self.probe = cfg, controller, probe
+        rng = streams(seed, index)
+        self.traffic = TrafficStream(cfg, rng.traffic)
+        self.walkers = place_pedestrians(cfg, model, seed, index)
+        self._bmpc = (bmpc if bmpc is not None else BMPC(cfg)) if controller == "bmpc" else None
+        self.avs: dict[int, AV] = {}  # spawn order = front-most first
+        self.controllers: dict[int, Controller] = {}
+        meta = {"seed": seed, "index": index, "controller": controller, "config_hash": config_hash(cfg), "pedestrians": len(self.walkers)}
+        self.log = EpisodeLog(meta=meta)
+        self._next_id = 0
+        self._walk_predicted: set[tuple[int, int]] = set()  # (AV, pedestrian)
+        self._in_contact: set[tuple[int, int]] = set()  # (AV, pedestrian) or (AV, -1) with the AV ahead
+        for s in self.traffic.initial():
+            self._spawn(s.x, s.v, 0.0)
+
+    # -- who is in the scene ------------------------------------------------------------------
+    def _spawn(self, x: float, v: float, t: float) -> None:
+        i = self._next_id
+        self.avs[i] = AV(i, x, v)
+        self.log.avs[i] = AVTrack(spawn_t=t)
+        self.controllers[i] = self._bmpc if self._bmpc is not None else BaselineFSM(self.cfg)
+        self._next_id += 1
+
+    @property
+    def present(self) -> list[Walker]:
+        return [w for w in self.walkers if w.present]
+
+    @property
+    def pedestrians_done(self) -> bool:
+        return all(w.present and w.truth.done for w in self.walkers)
+
+    def _event(self, kind: str, t: float, text: str, av: int = -1, ped: int = -1, value: float = float("nan"), **kw) -> None:
+        self.log.events.append(Event(kind, t, av, ped, float(value), text, **kw))
+
+    # -- one step -----------------------------------------------------------------------------
+    def step(self, k: int) -> None:
+        cfg = self.cfg
+        t = round(k * cfg.dt, 10)
+        for w in self.walkers:
+            if not w.present and w.arrival_t <= t + 1e-9:
+                w.present = True
+        ids = np.fromiter(self.avs.keys(), dtype=np.int64, count=len(self.avs))
+        xs = np.array([av.x for av in self.avs.values()])
+        vs = np.array([av.v for av in self.avs.values()])
+        walkers = self.present
+        for w in walkers:
+            self._observe_and_predict(w, t, ids, xs, vs)
+        obstacles = Obstacles(cfg, walkers)
+        for w in walkers:
+            _log_pedestrian(w, t, obstacles.retained[w.id])
+        plans = self._plan(t, obstacles)
+        for w in walkers:  # move
+            decision = w.truth.step(t, ids, xs, vs)
+            if decision is not None:
+                verdict = "accepted" if decision.accepted else "rejected"
+                text = f"pedestrian {w.id}: gap {decision.features[0]:.2f} s {verdict} (p_true {decision.p_true:.2f})"
+                self._event("decision", t, text, ped=w.id, value=decision.features[0], accepted=decision.accepted)
+        for av_id, av in self.avs.items():
+            av.step(cfg.dt, plans[av_id].accel)
+        self._events(round((k + 1) * cfg.dt, 10))
+
+    def _observe_and_predict(self, w: Walker, t: float, ids, xs, vs) -> None:
+        px, py = w.truth.position
+        z = np.array([px, py]) + w.measurement.normal(0.0, self.cfg.predictor.measurement_sd, size=2)
+        t0 = time.perf_counter()
+        w.prediction = pred = w.predictor.update(t, z, ids, xs, vs)
+        if self.probe is not None:
+            self.probe.predicted(time.perf_counter() - t0, pred.gap_started)
+        if pred.gap_started:
+            self._event("gap_start", t, f"pedestrian {w.id}: gap starts, p = {pred.gap_p:.2f}", ped=w.id, value=pred.gap_p)
+
+    def _plan(self, t: float, obstacles: Obstacles) -> dict[int, Plan]:
+        """Every AV's plan, front-most first, each seeing the plan of the AV ahead."""
+        plans: dict[int, Plan] = {}
+        leader_plan: Plan | None = None
+        for av_id, av in self.avs.items():
+            ego = EgoState(av.x, av.v, av.a)
+            leader = leader_plan.x[1:] if leader_plan is not None else None
+            plan = self.controllers[av_id].plan(ego, obstacles.rects, leader, obstacles.pedestrians)
+            if self.probe is not None:
+                self.probe.planned(ego, obstacles.rects, leader, obstacles.pedestrians, plan)
+            self._walk_predictions(t, av_id, plan, obstacles)
+            if plan.status == "fallback":
+                self._event("fallback", t, plan.reason, av=av_id, value=ego.v)
+            _log_av(self.log.avs[av_id], t, ego, plan, self.cfg.dt)
+            self.log.control_steps += 1
+            plans[av_id] = leader_plan = plan
+        return plans
+
+    def _walk_predictions(self, t: float, av_id: int, plan: Plan, obstacles: Obstacles) -> None:
+        """The AV predicts a pedestrian's walk when a predicted crossing of theirs first enters its
+        constraints (a crossing mode has an active window within its horizon). Only B-MPC predicts."""
+        if self.kind != "bmpc":
+            return
+        for side, cross, ped in zip(plan.sides, obstacles.is_cross, obstacles.owner, strict=True):
+            if side != "none" and cross and (av_id, ped) not in self._walk_predicted:
+                self._walk_predicted.add((av_id, ped))
+                p_cross = next(w.prediction.p_cross for w in self.walkers if w.id == ped)
+                self._event("walk_predicted", t, f"AV {av_id} predicts the walk of pedestrian {ped}", av=av_id, ped=ped, value=p_cross)
+
+    def _events(self, t: float) -> None:
+        """After the move, at time ``t``: contacts, arrivals, spawns, pedestrians leaving."""
+        cfg, log = self.cfg, self.log
+        for av_id, av in self.avs.items():
+            for w in self.present:
+                px, py = w.truth.position
+                hit = bool(footprints_overlap(cfg, av.x, px, py))
+                key = (av_id, w.id)
+                if hit and key not in self._in_contact:
+                    text = f"collision at AV speed {av.v:.2f} m/s, x {av.x:.2f}, pedestrian {w.id} ({px:.2f}, {py:.2f})"
+                    self._event("collision", t, text, av=av_id, ped=w.id, value=av.v)
+                (self._in_contact.add if hit else self._in_contact.discard)(key)
+        for lead, av in itertools.pairwise(self.avs.values()):  # front-most first
+            hit = overlaps_leader(cfg, av.x, lead.x)
+            key = (av.id, -1)
+            if hit and key not in self._in_contact:
+                text = f"AV {av.id} overlaps AV {lead.id} ahead at spacing {av.x - lead.x:.2f} m"
+                self._event("av_overlap", t, text, av=av.id, value=av.x - lead.x)
+            (self._in_contact.add if hit else self._in_contact.discard)(key)
+        for av_id in [i for i, av in self.avs.items() if arrived(cfg, av.x)]:
+            log.avs[av_id].arrival_t = t
+            del self.avs[av_id]
+        if not self.pedestrians_done:
+            rear = list(self.avs.values())[-1] if self.avs else None
+            new = self.traffic.poll(t, (rear.x, rear.v) if rear is not None else None)
+            if new is not None:
+                self._spawn(new.x, new.v, t)
+        for w in self.present:
+            if w.truth.done and w.exit_t is None:
+                w.exit_t = t
+
+    @property
+    def finished(self) -> bool:
+        return self.pedestrians_done and not self.avs
+
+    def close(self, time_capped: bool, wall_s: float) -> EpisodeLog:
+        """The episode's log, with every pedestrian's outcome."""
+        log = self.log
+        nan = float("nan")
+        for w in self.walkers:
+            truth = w.truth
+            w.track.info.update(
+                {
+                    "accepted_gap": nan if truth.accepted_gap is None else truth.accepted_gap,
+                    "walk_start": nan if truth.walk_start is None else truth.walk_start,
+                    "exit_t": nan if w.exit_t is None else w.exit_t,
+                }
+            )
+            log.peds[w.id] = w.track
+        last = max((w.track.t[-1] for w in self.walkers if w.track.t), default=0.0)
+        log.meta.update({"n_avs": len(log.avs), "time_capped": time_capped, "duration_s": last})
+        log.wall_time_s = wall_s
+        return log
+
+
+def _log_pedestrian(w: Walker, t: float, retained: tuple) -> None:
+    track, truth, pred = w.track, w.truth, w.prediction
+    track.t.append(t)
+    (x, y), (vx, vy) = truth.position, truth.velocity
+    for key, value in (("x", x), ("y", y), ("vx", vx), ("vy", vy), ("state", int(truth.state))):
+        track.truth[key].append(value)
+    est = track.estimate
+    est["x"].append(pred.position[0])
+    est["y"].append(pred.position[1])
+    est["vx"].append(pred.velocity[0])
+    est["vy"].append(pred.velocity[1])
+    est["state"].append(int(pred.state))
+    est["p_cross"].append(pred.p_cross)
+    est["gap_p"].append(pred.gap_p)
+    rows = [m.rects[PREDICTION_STRIDE - 1 :: PREDICTION_STRIDE] for m in retained]
+    track.boxes.append(np.concatenate(rows) if rows else np.zeros((0, 4)))
+
+
+def _log_av(track: AVTrack, t: float, ego: EgoState, plan: Plan, dt: float) -> None:
+    track.t.append(t)
+    track.x.append(ego.x)
+    track.v.append(ego.v)
+    track.a.append(plan.accel)
+    track.jerk.append((plan.accel - ego.a) / dt)
+    track.status.append(plan.status)
+    track.state.append(plan.state)
+    track.sides.append(",".join(plan.sides))
+    track.cost.append(plan.cost)
+    track.solve_time_s.append(plan.solve_time_s)
+    track.iterations.append(plan.iterations)
+    track.windows.append(plan.windows)
+    track.combinations.append(plan.combinations)
