@@ -29,6 +29,7 @@ class Report:
     n_used: int = 0
     seed: int = 0
     model_sha256: str = "unknown"
+    n_pedestrians: int = 0
 
 
 def make_report(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> Report:
@@ -52,10 +53,12 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
     fig_gaps(run.decisions, out / "gaps.png", run.config.traffic.min_time_gap)
     write_bytes_atomic(out / "interactions.csv", frame.to_csv(index=False).encode())
     n_files = run.n_read + len(run.skipped)
+    n_used = int(frame[["controller", "index"]].drop_duplicates().shape[0])
     text = "\n\n".join(
         [
             f"# bmpc report: {run_dir}",
-            f"{len(frame)} of {n_files} recordings used (config {run.config_hash}, seed {run.seed}, model {run.model_sha256[:12]}), "
+            f"{n_used} of {n_files} recordings used, {len(frame)} pedestrians "
+            f"(config {run.config_hash}, seed {run.seed}, model {run.model_sha256[:12]}), "
             f"read in {read_s:.1f} s"
             + (f"; {len(run.skipped)} unreadable skipped: {', '.join(run.skipped)}" if run.skipped else "")
             + ". Everything below is computed from the .rrd recordings alone.",
@@ -67,4 +70,4 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
         ]
     )
     write_bytes_atomic(out / "report.md", (text + "\n").encode())
-    return Report(t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash, len(frame), run.seed, run.model_sha256)
+    return Report(t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash, n_used, run.seed, run.model_sha256, len(frame))

@@ -80,6 +80,7 @@ def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: fl
         e = f.drop_duplicates("index")  # one row per episode
         d = decisions[decisions["controller"] == c] if decisions is not None else pd.DataFrame({"gap": [], "accepted": []})
         rows[c] = {
+            "episodes": len(e),
             "pedestrians": len(f),
             "AVs (passing the pedestrian)": int(f["avs_passing"].sum()),
             "AVs simulated": int(e["n_avs"].sum()),
@@ -155,7 +156,15 @@ def claims(frame: pd.DataFrame, t4: pd.DataFrame, seed: int = 0) -> pd.DataFrame
     bm = frame[frame["controller"] == "bmpc"]
     n_col = int(bm["collisions"].sum())
     rows.append(
-        ("no_collisions", "B-MPC has no collisions", f"{n_col} of {len(bm)} episodes", no_collision_verdict(n_col), n_col, np.nan, np.nan)
+        (
+            "no_collisions",
+            "B-MPC has no collisions",
+            f"{n_col} in {bm['index'].nunique()} episodes ({len(bm)} pedestrians)",
+            no_collision_verdict(n_col),
+            n_col,
+            np.nan,
+            np.nan,
+        )
     )
     for metric, sign, text in (
         ("d_ped", +1, "B-MPC keeps a larger minimum distance d_ped (crossings)"),

@@ -153,3 +153,64 @@ def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_sampl
         "targets": {k: {"value": v, "limit": lim, "met": None if v is None else bool(v <= lim)} for k, (v, lim) in targets.items()},
         "paper_ms_per_solve": {"mean": 24.7, "sd": 3.1},
     }
+
+
+def run_crowd_bench(cfg: Config, model: GapModel, pedestrians: tuple[int, ...], n: int = 10, seed: int = 0, progress=None) -> dict:
+    """``bmpc bench --pedestrians K,...``: B-MPC's cost per control step with K pedestrians per episode.
+
+    For each K, the B-MPC steps of ``bmpc simulate --seed SEED --n N --set sim.pedestrians=K`` are
+    captured and replayed through ``BMPC.plan`` (side-fixed, ``mpc.solver``); a step that raises is
+    counted, never hidden. JSON: ``{"scenario": {...}, "per_pedestrians": {K: {"steps", "qps_per_step",
+    "median_ms", "p95_ms", "p99_ms", "raised", "max_obstacles", "max_windows", "max_combinations"}},
+    "targets": {...}}``; the targets are those of the issue for K = 4 (median <= 3 ms, p99 <= 10 ms)."""
+    import dataclasses
+
+    per: dict[str, dict] = {}
+    for i_k, k in enumerate(pedestrians):
+        cfg_k = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, pedestrians=k))
+        ctrl, capture = BMPC(cfg_k), Capture()
+        for i in range(n):
+            run_episode(cfg_k, model, "bmpc", seed, i, ctrl, probe=capture)
+            if progress:
+                progress(f"K = {k}: simulating", i + 1, n)
+        times, qps, raised = [], [], 0
+        for step in capture.steps:
+            try:
+                plan = ctrl.plan(step.ego, step.obstacles, step.leader, step.pedestrians)
+            except Exception:  # counted: the target is that no step raises
+                raised += 1
+                continue
+            times.append(plan.solve_time_s)
+            qps.append(plan.qps)
+        stats = _stats(times, qps)
+        stats.update(
+            {
+                "steps": len(capture.steps),
+                "raised": raised,
+                "max_obstacles": max((len(s.obstacles) for s in capture.steps), default=0),
+                "max_windows": max((w for w, _ in capture.windows), default=0),
+                "max_combinations": max((c for _, c in capture.windows), default=0),
+            }
+        )
+        per[str(k)] = stats
+        if progress:
+            progress("replaying", i_k + 1, len(pedestrians))
+    targets = {}
+    if "4" in per:
+        four = per["4"]
+        targets = {
+            "4 pedestrians: median <= 3 ms per step": (four.get("median_ms"), 3.0),
+            "4 pedestrians: p99 <= 10 ms per step": (four.get("p99_ms"), 10.0),
+            "4 pedestrians: no step raises": (float(four["raised"]), 0.0),
+        }
+    return {
+        "scenario": {
+            "source": f"bmpc simulate --seed {seed} --n {n} --set sim.pedestrians=K (B-MPC steps)",
+            "solver": cfg.mpc.solver,
+            "mode_rule": cfg.predictor.mode_rule,
+            "risk_budget": cfg.predictor.risk_budget,
+            "max_side_combinations": cfg.mpc.max_side_combinations,
+        },
+        "per_pedestrians": per,
+        "targets": {k: {"value": v, "limit": lim, "met": None if v is None else bool(v <= lim)} for k, (v, lim) in targets.items()},
+    }

@@ -281,7 +281,16 @@ def bench_cmd(
     model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
     n: Annotated[int, typer.Option("--n", min=1, help="Episodes of the scenario set (simulate --seed 0 --n N).")] = 20,
     mi_samples: Annotated[int, typer.Option(min=0, help="Steps per class solved in mixed-integer mode.")] = 20,
-    out_file: Annotated[Path, typer.Option("--out", help="JSON file for the figures.")] = Path("runs/bench.json"),
+    out_file: Annotated[
+        Path | None,
+        typer.Option("--out", help="JSON file for the figures [runs/bench.json; with --pedestrians runs/bench-pedestrians.json]."),
+    ] = None,
+    pedestrians: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated K values, e.g. 1,2,4: time B-MPC per step with K pedestrians per episode instead (--n episodes per K)."
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -291,7 +300,12 @@ def bench_cmd(
     from bmpc.pedestrian.gap_model import load_model
 
     cfg = _config(config, set_)
+    ks = _pedestrian_counts(pedestrians) if pedestrians is not None else None
     gap_model = load_model(model)
+    if ks is not None:
+        _bench_crowd(cfg, gap_model, ks, n, out_file or Path("runs/bench-pedestrians.json"))
+        return
+    out_file = out_file or Path("runs/bench.json")
     with out.status("benchmarking...") as status:
         result = run_bench(cfg, gap_model, n=n, mi_samples=mi_samples, progress=lambda what, i, k: status.update(f"{what} {i}/{k}"))
     rows = []
@@ -310,6 +324,32 @@ def bench_cmd(
             out.print(f"  n/a    {name}: no such steps in this scenario set")
         else:
             out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {t['value']:.3g}")
+    write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
+    out.print(f"wrote {out_file}")
+
+
+def _pedestrian_counts(text: str) -> tuple[int, ...]:
+    try:
+        ks = tuple(int(k) for k in text.split(","))
+    except ValueError:
+        raise InputError(f"--pedestrians {text!r}: give comma-separated whole numbers, e.g. 1,2,4") from None
+    if not ks or min(ks) < 1 or max(ks) > 64:
+        raise InputError(f"--pedestrians {text!r}: each K must be between 1 and 64")
+    return ks
+
+
+def _bench_crowd(cfg: Config, gap_model, ks: tuple[int, ...], n: int, out_file: Path) -> None:
+    from bmpc.bench import run_crowd_bench
+    from bmpc.io import write_bytes_atomic
+
+    with out.status("benchmarking...") as status:
+        result = run_crowd_bench(cfg, gap_model, ks, n=n, progress=lambda what, i, k: status.update(f"{what} {i}/{k}"))
+    keys = ("steps", "qps_per_step", "median_ms", "p95_ms", "p99_ms", "raised", "max_obstacles", "max_windows", "max_combinations")
+    rows = [[k, *(st.get(key, "") for key in keys)] for k, st in result["per_pedestrians"].items()]
+    columns = ["K", "steps", "QPs/step", "median", "p95", "p99", "raised", "obstacles", "windows", "combinations"]
+    print_table(f"B-MPC per control step (ms), {result['scenario']['source']}", columns, rows)
+    for name, t in result["targets"].items():
+        out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {t['value']:.3g}")
     write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
     out.print(f"wrote {out_file}")
 
@@ -344,7 +384,8 @@ def report_cmd(
     print_table("Claims of Section V", list(shown.columns), shown.values.tolist())
     skipped = f", {len(rep.skipped)} skipped" if rep.skipped else ""
     out.print(
-        f"read {rep.n_files} recordings in {rep.read_s:.1f} s{skipped}; used {rep.n_used} (config {rep.config_hash}, seed {rep.seed}, "
+        f"read {rep.n_files} recordings in {rep.read_s:.1f} s{skipped}; used {rep.n_used}, {rep.n_pedestrians} pedestrians "
+        f"(config {rep.config_hash}, seed {rep.seed}, "
         f"model {rep.model_sha256[:12]}); wrote {Path(run_dir) / 'report'}/"
     )
 

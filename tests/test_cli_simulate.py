@@ -42,9 +42,10 @@ def test_simulate_resume_and_refusals(tmp_path, model_file):
         assert rec.meta["config_hash"] == manifest["config_hash"]
     before = {p: p.stat().st_mtime_ns for p in _recordings(run)}
     assert_user_error(run_cli("simulate", "--n", "2", "--out", str(run), "--model", str(model_file)), "--resume")
-    assert_user_error(
-        run_cli("simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--set", "mpc.w_speed=0.02"), "config"
-    )
+    for change in ("mpc.w_speed=0.02", "sim.pedestrians=2"):  # another number of pedestrians is another configuration
+        assert_user_error(
+            run_cli("simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--set", change), "config"
+        )
     proc = run_cli(
         "simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--controller", "baseline", "--workers", "1"
     )
@@ -62,6 +63,8 @@ def test_simulate_resume_and_refusals(tmp_path, model_file):
         (["--model", "MISSING"], ["MISSING", "train-ped"]),
         (["--scheduler", "tcp://127.0.0.1:9"], ["--scheduler"]),
         (["--set", "vehicle.v_ref=-3"], ["vehicle.v_ref"]),
+        (["--set", "sim.pedestrians=0"], ["sim.pedestrians"]),
+        (["--set", "sim.arrival_window=-5"], ["sim.arrival_window"]),
     ],
 )
 def test_bad_input_writes_nothing(tmp_path, model_file, args, words):

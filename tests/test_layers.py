@@ -25,9 +25,13 @@ def test_record_and_analysis_import_nothing_from_sim():
 
 
 def test_lower_layers_import_no_higher_one():
-    """config < pedestrian, control, traffic < record < sim < cli: nothing imports a layer above it."""
+    """config < frame, vehicle < pedestrian, control, traffic < record < sim, analysis < cli: nothing
+    imports a layer above it."""
+    upper = ("bmpc.pedestrian", "bmpc.control", "bmpc.traffic", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis")
     above = {
         "bmpc/config.py": ("bmpc.",),
+        "bmpc/frame.py": (*upper, "bmpc.vehicle"),
+        "bmpc/vehicle.py": (*upper, "bmpc.frame"),
         "bmpc/pedestrian": ("bmpc.control", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "bmpc/control": ("bmpc.pedestrian", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "bmpc/record.py": ("bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),

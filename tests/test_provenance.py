@@ -113,7 +113,7 @@ def test_report_says_how_many_it_used(run, tmp_path):
     shutil.copytree(run, copy)
     proc = run_cli("report", str(copy))
     assert proc.returncode == 0, proc.stderr
-    assert f"used {2 * N} (config" in proc.stdout
+    assert f"used {2 * N}, {2 * N} pedestrians (config" in " ".join(proc.stdout.split())
 
 
 def _report_csvs(folder: Path) -> dict[str, str]:

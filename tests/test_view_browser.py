@@ -46,11 +46,20 @@ def _near(img: np.ndarray, rgb, tol: int = 30) -> int:
     return int((np.abs(img[..., :3].astype(int) - np.array(rgb)) <= tol).all(axis=-1).sum())
 
 
-def test_web_viewer_shows_the_recording(tmp_path, cfg, model, chromium):
+@pytest.mark.parametrize(
+    ("artifact", "overrides"),
+    [("viewer.png", {}), ("viewer-crowd.png", {"sim.pedestrians": 4, "sim.arrival_window": 8.0})],
+    ids=["one-pedestrian", "crowded"],
+)
+def test_web_viewer_shows_the_recording(tmp_path, model, chromium, artifact, overrides):
     from playwright.sync_api import sync_playwright
 
+    from bmpc.config import load_config
+
+    cfg = load_config(None, overrides)
     run = tmp_path / "run"
     log = run_episode(cfg, model, "bmpc", 0, 0)
+    assert len(log.peds) == cfg.sim.pedestrians
     path = recording_path(run, "bmpc", 0)
     path.parent.mkdir(parents=True)
     path.write_bytes(record.encode(cfg, log))
@@ -88,7 +97,7 @@ def test_web_viewer_shows_the_recording(tmp_path, cfg, model, chromium):
         if os.environ.get("BMPC_ARTIFACTS"):  # keep the screenshot (the README's comes from here)
             artifacts = Path(os.environ["BMPC_ARTIFACTS"])
             artifacts.mkdir(parents=True, exist_ok=True)
-            shutil.copy(shot, artifacts / "viewer.png")
+            shutil.copy(shot, artifacts / artifact)
     finally:
         proc.terminate()  # SIGTERM: bmpc view stops its Rerun server
         proc.wait(timeout=30)

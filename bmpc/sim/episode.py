@@ -9,17 +9,25 @@ from bmpc.config import Config
 from bmpc.control import BMPC
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.record import EpisodeLog
-from bmpc.sim.world import CONTROLLERS, Probe, World
+from bmpc.sim.world import CONTROLLERS, Probe, Walker, World
 
 __all__ = ["CONTROLLERS", "Probe", "World", "run_episode"]
 
 
 def run_episode(
-    cfg: Config, model: GapModel, controller: str, seed: int, index: int, bmpc: BMPC | None = None, probe: Probe | None = None
+    cfg: Config,
+    model: GapModel,
+    controller: str,
+    seed: int,
+    index: int,
+    bmpc: BMPC | None = None,
+    probe: Probe | None = None,
+    walkers: list[Walker] | None = None,
 ) -> EpisodeLog:
-    """Simulate episode ``index`` of run ``seed`` with ``controller`` ("bmpc" or "baseline")."""
+    """Simulate episode ``index`` of run ``seed`` with ``controller`` ("bmpc" or "baseline");
+    ``walkers`` replaces the episode's pedestrians (``bmpc.sim.world.walker``)."""
     wall0 = time.perf_counter()
-    world = World(cfg, model, controller, seed, index, bmpc, probe)
+    world = World(cfg, model, controller, seed, index, bmpc, probe, walkers)
     for k in range(round(cfg.sim.time_cap / cfg.dt)):
         world.step(k)
         if world.finished:

@@ -79,6 +79,25 @@ class Walker:
     exit_t: float | None = None
 
 
+def walker(
+    cfg: Config,
+    model: GapModel,
+    j: int,
+    arrival: float,
+    truth: TruePedestrian,
+    measurement: np.random.Generator,
+    frame_seen: bool = False,
+) -> Walker:
+    """Pedestrian ``j`` (the truth, arriving at ``arrival``) with the AVs' predictor of them.
+
+    The predictor infers the pedestrian's frame from the first observation (they enter at one end
+    of a sidewalk, walking toward the crosswalk); ``frame_seen`` hands it the frame instead, for a
+    scripted pedestrian who appears mid-scene (where the first position cannot tell the way)."""
+    fr = truth.frame
+    info = {"intent": truth.traits.intent, "speed": truth.traits.speed, "side": fr.side, "direction": fr.direction, "arrival_t": arrival}
+    return Walker(j, arrival, truth, Predictor(cfg, model, fr if frame_seen else None), measurement, PedTrack(info))
+
+
 def place_pedestrians(cfg: Config, model: GapModel, seed: int, index: int) -> list[Walker]:
     """Every pedestrian of episode ``index``, in order of their id (see the module docstring)."""
     out = []
@@ -90,10 +109,8 @@ def place_pedestrians(cfg: Config, model: GapModel, seed: int, index: int) -> li
             rng = pedestrian_streams(seed, index, j)
             arrival = float(rng.placement.uniform(0.0, cfg.sim.arrival_window))
             side, direction = ORIGINS[int(rng.placement.integers(len(ORIGINS)))]
-        frame = Frame.of(cfg, side, direction)
-        truth = TruePedestrian(cfg, draw_traits(cfg, rng.traits), rng.motion, rng.decision, frame)
-        info = {"intent": truth.traits.intent, "speed": truth.traits.speed, "side": side, "direction": direction, "arrival_t": arrival}
-        out.append(Walker(j, arrival, truth, Predictor(cfg, model), rng.measurement, PedTrack(info)))
+        truth = TruePedestrian(cfg, draw_traits(cfg, rng.traits), rng.motion, rng.decision, Frame.of(cfg, side, direction))
+        out.append(walker(cfg, model, j, arrival, truth, rng.measurement))
     return out
 
 
@@ -127,13 +144,15 @@ class World:
         index: int,
         bmpc: BMPC | None = None,
         probe: Probe | None = None,
+        walkers: list[Walker] | None = None,
     ) -> None:
+        """``walkers``: the pedestrians (default: ``place_pedestrians``; scripted ones for scenarios)."""
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         self.cfg, self.kind, self.probe = cfg, controller, probe
         rng = streams(seed, index)
         self.traffic = TrafficStream(cfg, rng.traffic)
-        self.walkers = place_pedestrians(cfg, model, seed, index)
+        self.walkers = walkers if walkers is not None else place_pedestrians(cfg, model, seed, index)
         self._bmpc = (bmpc if bmpc is not None else BMPC(cfg)) if controller == "bmpc" else None
         self.avs: dict[int, AV] = {}  # spawn order = front-most first
         self.controllers: dict[int, Controller] = {}
