@@ -72,21 +72,18 @@ class Frame:
 
     def point(self, p: np.ndarray) -> np.ndarray:
         """A position (2,) or positions (n, 2), mapped to the other frame."""
+        return self._pairs(p, self.x, self.y)
+
+    def velocity(self, v: np.ndarray) -> np.ndarray:
+        return self._pairs(v, self.vx, self.vy)
+
+    def _pairs(self, p: np.ndarray, fx, fy) -> np.ndarray:
         p = np.asarray(p, dtype=float)
         if not (self.mirrored_x or self.mirrored_y):
             return p
         out = p.copy()
-        out[..., 0] = self.x(p[..., 0])
-        out[..., 1] = self.y(p[..., 1])
-        return out
-
-    def velocity(self, v: np.ndarray) -> np.ndarray:
-        v = np.asarray(v, dtype=float)
-        if not (self.mirrored_x or self.mirrored_y):
-            return v
-        out = v.copy()
-        out[..., 0] = self.vx(v[..., 0])
-        out[..., 1] = self.vy(v[..., 1])
+        out[..., 0] = fx(p[..., 0])
+        out[..., 1] = fy(p[..., 1])
         return out
 
     def rects(self, r: np.ndarray) -> np.ndarray:

@@ -252,8 +252,9 @@ class World:
     def _events(self, t: float) -> None:
         """After the move, at time ``t``: contacts, arrivals, spawns, pedestrians leaving."""
         cfg, log = self.cfg, self.log
+        present = self.present
         for av_id, av in self.avs.items():
-            for w in self.present:
+            for w in present:
                 px, py = w.truth.position
                 hit = bool(footprints_overlap(cfg, av.x, px, py))
                 key = (av_id, w.id)
@@ -276,7 +277,7 @@ class World:
             new = self.traffic.poll(t, (rear.x, rear.v) if rear is not None else None)
             if new is not None:
                 self._spawn(new.x, new.v, t)
-        for w in self.present:
+        for w in present:
             if w.truth.done and w.exit_t is None:
                 w.exit_t = t
 
