@@ -112,3 +112,30 @@ def sweep_figure(table: pd.DataFrame, claim_names: pd.DataFrame, path: Path) -> 
     fig.suptitle("bmpc sweep: each claim's estimate [95 % CI] per setting (green reproduced, red contradicted, grey inconclusive)")
     fig.tight_layout()
     _save(fig, path)
+
+
+def fig_acceptance(bins: list[dict], path: Path, title: str) -> None:
+    """Acceptance against the gap (``gap_model.acceptance_bins``): the observed share accepted per
+    gap bin with its 95 % binomial interval, the model's mean prediction and, where known, the mean
+    exact probability p_true."""
+    import numpy as np
+
+    frame = pd.DataFrame(bins)
+    mid = (frame["gap_lo"] + frame["gap_hi"]) / 2
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    err = np.vstack([frame["share"] - frame["share_lo"], frame["share_hi"] - frame["share"]])
+    ax.errorbar(mid, frame["share"], yerr=err, fmt="o", color="k", capsize=3, label="observed share accepted [95 % CI]")
+    ax.plot(mid, frame["model_mean"], "s-", color="tab:blue", label="model: mean predicted")
+    if "p_true_mean" in frame:
+        ax.plot(mid, frame["p_true_mean"], "^--", color="tab:green", label="ground truth: mean p_true")
+    if "synthetic_mean" in frame:
+        ax.plot(mid, frame["synthetic_mean"], "v:", color="tab:purple", label="bmpc's synthetic behaviour: mean p_accept_true")
+    for x, n in zip(mid, frame["count"], strict=True):
+        ax.annotate(str(int(n)), (x, 1.02), ha="center", fontsize=7, color="gray", annotation_clip=False)
+    ax.set_xlabel("gap [s] (bin; decisions per bin above)")
+    ax.set_ylabel("P(accept)")
+    ax.set_ylim(-0.02, 1.08)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title(title, pad=16)
+    _save(fig, path)

@@ -62,14 +62,88 @@ def synth_ped(
     out.print(f"wrote {out_dir}: {n} sessions, {rows} trajectory rows, {decisions} gap decisions")
 
 
-def _metrics_table(metrics: dict) -> None:
+def _metrics_table(metrics: dict, title: str = "Gap acceptance, held-out") -> None:
     keys = ["accuracy", "roc_auc", "brier", "log_loss"]
-    rows = [[name, *[metrics[name][k] for k in keys]] for name in ("model", "ground_truth")]
-    print_table(f"Gap acceptance, held-out ({metrics['n_test']} decisions, {metrics['n_test_sessions']} sessions)", ["", *keys], rows)
-    m, g = metrics["model"], metrics["ground_truth"]
+    truth = metrics.get("ground_truth")
+    rows = [["model", *[metrics["model"][k] for k in keys]]]
+    if truth is not None:
+        rows.append(["ground_truth", *[truth[k] for k in keys]])
+    groups = f"{metrics['n_test_groups']} {metrics['group_column']}s"
+    print_table(f"{title} ({metrics['n_test']} decisions, {groups})", ["", *keys], rows)
+    m = metrics["model"]
+    if truth is None:
+        out.print(f"selected: {metrics['selected']}; {metrics.get('note', 'no ground truth')}")
+        return
     out.print(
-        f"selected: {metrics['selected']}; Brier {100 * (m['brier'] / g['brier'] - 1):+.1f} % vs ground truth (target <= +10 %), "
-        f"ROC AUC {m['roc_auc'] - g['roc_auc']:+.4f} (target >= -0.03)"
+        f"selected: {metrics['selected']}; Brier {100 * (m['brier'] / truth['brier'] - 1):+.1f} % vs ground truth (target <= +10 %), "
+        f"ROC AUC {m['roc_auc'] - truth['roc_auc']:+.4f} (target >= -0.03)"
+    )
+
+
+def _decisions(folder: Path) -> object:
+    """``gap_decisions.parquet`` of a dataset folder: the schema's columns, ``group`` and ``p_true`` if present."""
+    import pyarrow.parquet as pq
+
+    from bmpc.io import read_parquet
+    from bmpc.pedestrian.features import FEATURES
+    from bmpc.pedestrian.synth import DECISION_FILE
+
+    path = folder / DECISION_FILE
+    try:
+        names = pq.read_schema(path).names
+    except (OSError, ValueError):  # missing or unreadable: read_parquet says which, in one line
+        names = []
+    optional = [c for c in ("group", "p_true") if c in names]
+    finite = [*FEATURES, *(["p_true"] if "p_true" in optional else [])]
+    return read_parquet(path, ["session", *FEATURES, "accepted", *optional], finite=finite)
+
+
+def _eval_gap_model(cfg: Config, gap_model, folder: Path, out_file: Path) -> None:
+    """``eval-ped --data``: the model, bmpc's synthetic ground-truth behaviour (``p_accept_true`` on
+    the same features) and the dataset's own ``p_true`` (if any), scored on every decision."""
+    from bmpc.analysis.figures import fig_acceptance
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.behaviour import p_accept_true
+    from bmpc.pedestrian.features import FEATURES
+    from bmpc.pedestrian.gap_model import acceptance_bins, score
+
+    df = _decisions(folder)
+    X, y = df[list(FEATURES)].to_numpy(dtype=float), df["accepted"].to_numpy(dtype=bool)
+    if len(set(y.tolist())) < 2:
+        raise InputError(f"{folder}: 'accepted' must contain both accepted and rejected gaps")
+    p_model, p_synth = gap_model.p_accept(X), p_accept_true(cfg, X)
+    scores = {"model": score(y, p_model), "synthetic_behaviour": score(y, p_synth)}
+    if "p_true" in df.columns:
+        scores["p_true"] = score(y, df["p_true"].to_numpy(dtype=float))
+    keys = ["accuracy", "roc_auc", "brier", "log_loss"]
+    print_table(
+        f"Gap acceptance on {folder} ({len(df)} decisions)", ["", *keys], [[name, *[s[k] for k in keys]] for name, s in scores.items()]
+    )
+    if "p_true" not in df.columns:
+        out.print("no ground truth in this dataset (no p_true): the model and bmpc's synthetic behaviour are scored on the decisions")
+    bins = acceptance_bins(df, p_model, others={"synthetic": p_synth})
+    figure = out_file.with_suffix(".png")
+    fig_acceptance(bins, figure, f"Acceptance vs gap, all decisions of {folder}")
+    result = {"data": str(folder), "n": len(df), "scores": scores, "acceptance": bins}
+    write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
+    out.print(f"wrote {out_file} and {figure}")
+
+
+@app.command("import-ped")
+def import_ped(
+    file: Annotated[Path, typer.Argument(help="The dataset file, e.g. GapWiseCompiledDataV6_and_results.xlsx.")],
+    fmt: Annotated[str, typer.Option("--format", help="Dataset format: vr-gapwise (the authors' VR gap-wise workbook).")] = "vr-gapwise",
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for gap_decisions.parquet and source.json.")] = Path("data/vr"),
+) -> None:
+    """Import real gap decisions into the gap_decisions.parquet schema (train with bmpc train-ped --data DIR)."""
+    from bmpc.pedestrian.datasets import SOURCE_FILE, import_dataset
+    from bmpc.pedestrian.synth import DECISION_FILE
+
+    frame, source = import_dataset(file, fmt, out_dir, DECISION_FILE)
+    codes = ", ".join(f"{k}: {v}" for k, v in source["decision_codes"].items())
+    out.print(
+        f"wrote {out_dir / DECISION_FILE} and {out_dir / SOURCE_FILE}: {len(frame)} gaps, {int(frame['accepted'].sum())} accepted, "
+        f"{source['crossings']} crossings, {source['subjects']} subjects (decision codes {codes})"
     )
 
 
@@ -83,10 +157,10 @@ def train_ped(
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Train the gap-acceptance SVM with Platt scaling (grouped CV) and write the model and metrics."""
-    from bmpc.io import read_parquet, write_bytes_atomic
-    from bmpc.pedestrian.features import FEATURES
-    from bmpc.pedestrian.gap_model import METRICS_FILE, MODEL_FILE, save_model, train
+    """Train the gap-acceptance SVM with Platt scaling (grouped CV) and write the model, metrics and acceptance.png."""
+    from bmpc.analysis.figures import fig_acceptance
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.gap_model import ACCEPTANCE_FILE, METRICS_FILE, MODEL_FILE, save_model, train
     from bmpc.pedestrian.synth import DECISION_FILE, write_dataset
 
     cfg = _config(config, set_)
@@ -94,14 +168,14 @@ def train_ped(
     if data is None and not (folder / DECISION_FILE).exists():
         out.print(f"no dataset in {folder}; synthesizing the default one first")
         write_dataset(cfg, folder, cfg.sim.synth_sessions, 7, progress=True)
-    columns = ["session", *FEATURES, "accepted", "p_true"]
-    df = read_parquet(folder / DECISION_FILE, columns, finite=[*FEATURES, "p_true"])
+    df = _decisions(folder)
     with out.status("training (grid search, grouped 5-fold CV)..."):
         model, metrics = train(df, seed=seed)
     save_model(model, out_dir / MODEL_FILE)
     write_bytes_atomic(out_dir / METRICS_FILE, json.dumps(metrics, indent=2).encode())
+    fig_acceptance(metrics["acceptance"], out_dir / ACCEPTANCE_FILE, f"Acceptance vs gap, held-out decisions of {folder}")
     _metrics_table(metrics)
-    out.print(f"wrote {out_dir / MODEL_FILE} and {out_dir / METRICS_FILE}")
+    out.print(f"wrote {out_dir / MODEL_FILE}, {out_dir / METRICS_FILE} and {out_dir / ACCEPTANCE_FILE}")
 
 
 @app.command("eval-ped")
@@ -109,11 +183,18 @@ def eval_ped(
     model: Annotated[Path, typer.Option(help="Gap-acceptance model file.")] = DEFAULT_MODELS / "gap_acceptance.skops",
     sessions: Annotated[int, typer.Option(min=1, help="Held-out sessions to synthesize and predict.")] = 200,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the held-out sessions (training uses 7).")] = 1007,
-    out_file: Annotated[Path, typer.Option("--out", help="JSON file for the table.")] = DEFAULT_MODELS / "predictor_eval.json",
+    data: Annotated[
+        Path | None,
+        typer.Option(help="Evaluate the gap model on this dataset's gap_decisions.parquet instead (e.g. data/vr from import-ped)."),
+    ] = None,
+    out_file: Annotated[
+        Path | None, typer.Option("--out", help="JSON file [data/models/predictor_eval.json; with --data data/models/gap_eval.json].")
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Check the hybrid predictor against the ground truth, beside a constant-velocity Kalman filter."""
+    """Check the hybrid predictor against the ground truth, beside a constant-velocity Kalman filter;
+    with --data, score the gap model (and bmpc's synthetic behaviour) on any decisions dataset."""
     import numpy as np
 
     from bmpc.io import write_bytes_atomic
@@ -123,6 +204,10 @@ def eval_ped(
 
     cfg = _config(config, set_)
     gap_model = load_model(model)
+    if data is not None:
+        _eval_gap_model(cfg, gap_model, data, out_file or DEFAULT_MODELS / "gap_eval.json")
+        return
+    out_file = out_file or DEFAULT_MODELS / "predictor_eval.json"
     traj, _ = synthesize(cfg, sessions, seed)
     with out.status(f"predicting {sessions} held-out sessions..."):
         per, times = evaluate_sessions(cfg, gap_model, traj.to_pandas(), np.random.default_rng(seed))

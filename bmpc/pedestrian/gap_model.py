@@ -2,8 +2,9 @@
 
 Model: ``CalibratedClassifierCV(Pipeline(StandardScaler, SVC), method="sigmoid", ensemble=False)``
 (Platt scaling of one SVC fitted on all training data). The kernel, C and gamma are chosen by
-cross-validation grouped by session (``GroupKFold``), scored by the Brier score of the calibrated
-probabilities; a held-out 20 % of the sessions is never seen in training and gives ``metrics.json``.
+cross-validation grouped by session (``GroupKFold``; by ``group``, e.g. the subject, when the data
+has that column), scored by the Brier score of the calibrated probabilities; a held-out 20 % of the
+groups is never seen in training and gives ``metrics.json``.
 
 Saved with skops; loading trusts only the fixed type list ``TRUSTED_TYPES`` below and checks the
 loaded object's type, so a tampered or foreign file is refused.
@@ -35,6 +36,7 @@ from bmpc.pedestrian.features import FEATURES
 
 MODEL_FILE = "gap_acceptance.skops"
 METRICS_FILE = "metrics.json"
+ACCEPTANCE_FILE = "acceptance.png"
 
 TRUSTED_TYPES: list[str] = [
     "sklearn.calibration.CalibratedClassifierCV",
@@ -128,37 +130,92 @@ def score(y: np.ndarray, p: np.ndarray) -> dict[str, Any]:
     }
 
 
+NO_GROUND_TRUTH = "no ground truth: the dataset has no p_true (real decisions); only the model is scored"
+
+
+def group_column(decisions: pd.DataFrame) -> str:
+    """The column cross-validation keeps together: ``group`` when the data has one (the subject of
+    real data), else ``session`` (synthesized data)."""
+    return "group" if "group" in decisions.columns else "session"
+
+
+def acceptance_bins(
+    decisions: pd.DataFrame, p_model: np.ndarray, width: float = 1.0, others: dict[str, np.ndarray] | None = None
+) -> list[dict[str, float]]:
+    """Acceptance against the gap: per ``width``-second gap bin the decisions, the observed share
+    accepted with its 95 % Clopper-Pearson interval, the model's mean prediction, (synthesized data)
+    the mean ``p_true`` and the mean of every array in ``others`` (as ``<name>_mean``); empty bins
+    are left out."""
+    from scipy.stats import beta
+
+    gap = decisions["gap_s"].to_numpy(dtype=float)
+    y = decisions["accepted"].to_numpy(dtype=bool)
+    truth = decisions["p_true"].to_numpy(dtype=float) if "p_true" in decisions.columns else None
+    edges = np.arange(0.0, np.floor(max(gap.max(), 0.0) / width) * width + 2 * width - 1e-9, width)
+    idx = np.clip(np.digitize(gap, edges) - 1, 0, len(edges) - 2)
+    out = []
+    for b in range(len(edges) - 1):
+        m = idx == b
+        n, k = int(m.sum()), int(y[m].sum())
+        if n == 0:
+            continue
+        lo = float(beta.ppf(0.025, k, n - k + 1)) if k > 0 else 0.0
+        hi = float(beta.ppf(0.975, k + 1, n - k)) if k < n else 1.0
+        row = {"gap_lo": float(edges[b]), "gap_hi": float(edges[b + 1]), "count": n, "accepted": k, "share": k / n, "share_lo": lo}
+        row |= {"share_hi": hi, "model_mean": float(p_model[m].mean())}
+        if truth is not None:
+            row["p_true_mean"] = float(truth[m].mean())
+        for name, values in (others or {}).items():
+            row[f"{name}_mean"] = float(np.asarray(values)[m].mean())
+        out.append(row)
+    return out
+
+
+def splits(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tuple[np.ndarray, np.ndarray, list]:
+    """(train rows, held-out rows, the grouped 5 folds of the train rows as (fit, validate) rows):
+    no group is in two of them."""
+    groups = decisions[group_column(decisions)].to_numpy()
+    n_groups = len(np.unique(groups))
+    if n_groups < 10:
+        raise InputError(f"gap_decisions: need decisions from at least 10 {group_column(decisions)}s, got {n_groups}")
+    X = np.zeros((len(decisions), 1))
+    train_idx, test_idx = next(GroupShuffleSplit(n_splits=1, test_size=test_size, random_state=seed).split(X, groups=groups))
+    folds = [(train_idx[a], train_idx[b]) for a, b in GroupKFold(n_splits=5).split(X[train_idx], groups=groups[train_idx])]
+    return train_idx, test_idx, folds
+
+
 def train(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tuple[GapModel, dict[str, Any]]:
-    """Fit on all but a held-out share of sessions; return the model and the metrics dict."""
+    """Fit on all but a held-out share of the groups; return the model and the metrics dict.
+
+    Without ``p_true`` (real data) ``metrics["ground_truth"]`` is None and ``metrics["note"]`` says so."""
     X = decisions[list(FEATURES)].to_numpy(dtype=float)
     y = decisions["accepted"].to_numpy(dtype=bool)
-    groups = decisions["session"].to_numpy()
     if len(np.unique(y)) < 2:
         raise InputError("gap_decisions: 'accepted' must contain both accepted and rejected gaps")
-    if len(np.unique(groups)) < 10:
-        raise InputError("gap_decisions: need decisions from at least 10 sessions")
-    train_idx, test_idx = next(GroupShuffleSplit(n_splits=1, test_size=test_size, random_state=seed).split(X, y, groups))
-    search = GridSearchCV(
-        _make_estimator(seed),
-        PARAM_GRID,
-        scoring="neg_brier_score",
-        cv=GroupKFold(n_splits=5),
-        n_jobs=1,
-    )
-    search.fit(X[train_idx], y[train_idx], groups=groups[train_idx])
+    train_idx, test_idx, folds = splits(decisions, seed, test_size)
+    local = {int(i): k for k, i in enumerate(train_idx)}  # GridSearchCV indexes the rows it is given
+    cv = [(np.array([local[int(i)] for i in a]), np.array([local[int(i)] for i in b])) for a, b in folds]
+    search = GridSearchCV(_make_estimator(seed), PARAM_GRID, scoring="neg_brier_score", cv=cv, n_jobs=1)
+    search.fit(X[train_idx], y[train_idx])
     model = GapModel(search.best_estimator_)
     p_model = model.p_accept(X[test_idx])
-    p_true = decisions["p_true"].to_numpy(dtype=float)[test_idx]
+    has_truth = "p_true" in decisions.columns
     best = {k.replace("estimator__svc__", ""): v for k, v in search.best_params_.items()}
+    column = group_column(decisions)
     metrics = {
         "model": score(y[test_idx], p_model),
-        "ground_truth": score(y[test_idx], p_true),
+        "ground_truth": score(y[test_idx], decisions["p_true"].to_numpy(dtype=float)[test_idx]) if has_truth else None,
         "selected": {"kernel": best.get("kernel"), "C": best.get("C"), "gamma": best.get("gamma")},
         "n_train": len(train_idx),
         "n_test": len(test_idx),
-        "n_test_sessions": len(np.unique(groups[test_idx])),
+        "n_test_sessions": len(np.unique(decisions["session"].to_numpy()[test_idx])),
+        "group_column": column,
+        "n_test_groups": len(np.unique(decisions[column].to_numpy()[test_idx])),
         "features": list(FEATURES),
+        "acceptance": acceptance_bins(decisions.iloc[test_idx], p_model),
     }
+    if not has_truth:
+        metrics["note"] = NO_GROUND_TRUTH
     return model, metrics
 
 

@@ -1,0 +1,149 @@
+"""Gap-decision datasets from outside bmpc: a small registry of importers into the schema of
+``gap_decisions.parquet`` (README, "File formats").
+
+The schema: one row per gap offered to a deciding pedestrian; ``session`` (int, one crossing:
+the gaps up to and including the one accepted), ``group`` (the unit that cross-validation keeps
+together: the subject for real data, the session for synthesized data), the five Table I features
+(``FEATURES``) and ``accepted`` (bool). Synthesized data also has ``p_true`` (the exact acceptance
+probability); real data has none, since nobody knows it.
+
+Formats (``FORMATS``):
+
+- ``vr-gapwise``: the gap-wise compiled data of the authors' virtual-reality study
+  (``GapWiseCompiledDataV6_and_results.xlsx`` in ``jskumaar/pedestrianHybridModel``, sheet
+  ``FullData``, one row per gap). ``Crossing Decision`` 2 = crossed in this gap (accepted);
+  0 = did not; 1 = did not either (``GapDuration`` equals ``ActualGap`` in those rows, as in the
+  0 rows), so 1 is read as not accepted. Features: ``WCExpectedGapStartGap`` (the gap from the
+  approaching vehicle's speed and distance when the previous vehicle passed: the paper's gap),
+  ``Cumulative Wait time``, ``Pedestrian distance to curb`` (negative on the road, as ours),
+  ``|Pedestrian distance to CW|``, ``Pedestrian Speed Start Gap``; also ``ActualGap`` and ``Same
+  Lane Vehicle Speed``, kept as ``actual_gap_s`` and ``vehicle_speed_mps``. A crossing is
+  (``SubjectID``, ``ScenarioID``, ``Crossing ID``); the group is ``SubjectID``. Other columns and
+  sheets are ignored.
+
+The workbook carries no licence: bmpc ships no copy of it; a user downloads it and imports it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from bmpc.errors import InputError
+from bmpc.io import atomic_path
+from bmpc.pedestrian.features import FEATURES
+
+SOURCE_FILE = "source.json"
+VR_SHEET = "FullData"
+VR_KEYS = ("SubjectID", "ScenarioID", "Crossing ID")
+VR_DECISION = "Crossing Decision"
+VR_DECISIONS = {0: False, 1: False, 2: True}
+VR_COLUMNS = {  # schema column <- workbook column
+    "gap_s": "WCExpectedGapStartGap",
+    "wait_time_s": "Cumulative Wait time",
+    "curb_distance_m": "Pedestrian distance to curb",
+    "crosswalk_distance_m": "Pedestrian distance to CW",
+    "speed_mps": "Pedestrian Speed Start Gap",
+    "actual_gap_s": "ActualGap",
+    "vehicle_speed_mps": "Same Lane Vehicle Speed",
+}
+
+
+def _read_sheet(path: Path, sheet: str) -> pd.DataFrame:
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    if not zipfile.is_zipfile(path):
+        raise InputError(f"{path}: not an Excel workbook (.xlsx)")
+    try:
+        sheets = pd.ExcelFile(path, engine="openpyxl")
+    except Exception as exc:  # openpyxl raises many types for broken files
+        raise InputError(f"{path}: not a readable Excel workbook ({type(exc).__name__})") from None
+    with sheets:
+        if sheet not in sheets.sheet_names:
+            raise InputError(f"{path}: no sheet {sheet!r} (sheets: {', '.join(map(repr, sheets.sheet_names))})")
+        return pd.read_excel(sheets, sheet_name=sheet)
+
+
+def _numeric(path: Path, sheet: str, df: pd.DataFrame, column: str) -> np.ndarray:
+    raw = df[column]
+    values = pd.to_numeric(raw, errors="coerce")
+    bad = np.nonzero(~np.isfinite(values.to_numpy(dtype=float)))[0]
+    if len(bad):
+        i = int(bad[0])
+        raise InputError(f"{path}: sheet {sheet!r}, row {i + 2}, column {column!r}: not a number ({raw.iloc[i]!r})")
+    return values.to_numpy(dtype=float)
+
+
+def import_vr_gapwise(path: Path) -> tuple[pd.DataFrame, dict]:
+    """The ``vr-gapwise`` workbook as a decisions frame, and what ``source.json`` says of it."""
+    df = _read_sheet(path, VR_SHEET)
+    missing = [c for c in (*VR_KEYS, VR_DECISION, *VR_COLUMNS.values()) if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: sheet {VR_SHEET!r} has no column {missing[0]!r}")
+    if df.empty:
+        raise InputError(f"{path}: sheet {VR_SHEET!r} has no rows")
+    decision = _numeric(path, VR_SHEET, df, VR_DECISION)
+    unknown = np.nonzero(~np.isin(decision, list(VR_DECISIONS)))[0]
+    if len(unknown):
+        i = int(unknown[0])
+        raise InputError(f"{path}: sheet {VR_SHEET!r}, row {i + 2}, column {VR_DECISION!r}: {decision[i]:g} is not 0, 1 or 2")
+    accepted = decision == 2
+    if not accepted.any():
+        raise InputError(f"{path}: sheet {VR_SHEET!r}: no accepted gap ({VR_DECISION} = 2) in {len(df)} rows")
+    for key in VR_KEYS:
+        if df[key].isna().any():
+            i = int(np.nonzero(df[key].isna().to_numpy())[0][0])
+            raise InputError(f"{path}: sheet {VR_SHEET!r}, row {i + 2}, column {key!r}: empty")
+    crossing = pd.MultiIndex.from_frame(df[list(VR_KEYS)].astype(str))
+    session = pd.factorize(crossing)[0].astype(np.int32)
+    subject = df["SubjectID"]
+    group = subject.astype(np.int64) if pd.api.types.is_integer_dtype(subject) else subject.astype(str)
+    out = pd.DataFrame({"session": session, "group": group.to_numpy()})
+    for name, column in VR_COLUMNS.items():
+        out[name] = _numeric(path, VR_SHEET, df, column)
+    out["crosswalk_distance_m"] = np.abs(out["crosswalk_distance_m"])
+    out["accepted"] = accepted
+    codes = pd.Series(decision.astype(int)).value_counts().sort_index()
+    source = {
+        "file": Path(path).name,
+        "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+        "format": "vr-gapwise",
+        "sheet": VR_SHEET,
+        "rows": len(df),
+        "crossings": int(session.max()) + 1,
+        "subjects": int(subject.nunique()),
+        "scenarios": int(df["ScenarioID"].nunique()),
+        "decision_codes": {str(k): int(v) for k, v in codes.items()},
+        "decision_mapping": {"2": "accepted (crossed in this gap)", "0": "not accepted", "1": "not accepted (did not cross either)"},
+        "columns": VR_COLUMNS | {"crosswalk_distance_m": f"|{VR_COLUMNS['crosswalk_distance_m']}|", "group": "SubjectID"},
+    }
+    return out, source
+
+
+FORMATS: dict[str, Callable[[Path], tuple[pd.DataFrame, dict]]] = {"vr-gapwise": import_vr_gapwise}
+
+
+def import_dataset(path: Path, fmt: str, out_dir: Path, decision_file: str) -> tuple[pd.DataFrame, dict]:
+    """Import ``path`` in format ``fmt`` and write ``out_dir/decision_file`` and ``out_dir/source.json``
+    (both or neither)."""
+    if fmt not in FORMATS:
+        raise InputError(f"--format {fmt!r}: unknown (known: {', '.join(FORMATS)})")
+    frame, source = FORMATS[fmt](Path(path))
+    extra = [c for c in frame.columns if c not in ("session", "group", *FEATURES, "accepted")]
+    columns = ["session", "group", *FEATURES, *extra, "accepted"]
+    table = pa.Table.from_pandas(frame[columns], preserve_index=False)
+    try:
+        with atomic_path(out_dir / decision_file) as tmp_dec, atomic_path(out_dir / SOURCE_FILE) as tmp_src:
+            pq.write_table(table, tmp_dec, compression="zstd")
+            tmp_src.write_text(json.dumps(source, indent=2))
+    except OSError as exc:
+        raise InputError(f"--out {out_dir}: cannot write ({exc.strerror})") from None
+    return frame[columns], source

@@ -1,0 +1,151 @@
+"""bmpc import-ped: the authors' VR gap-wise workbook (synthesized here in its FullData layout) into
+the gap_decisions schema; training and evaluating on data without p_true, grouped by subject."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from bmpc.pedestrian.datasets import VR_COLUMNS, import_vr_gapwise
+from bmpc.pedestrian.gap_model import splits, train
+from tests.conftest import assert_user_error, run_cli
+
+COLUMNS = ["SubjectID", "ScenarioID", "Crossing ID", "Crossing Decision", *VR_COLUMNS.values(), "GapDuration", "Gaze ratio"]
+
+
+def _row(subject, scenario, crossing, decision, gap, wait=0.0, curb=0.5, cw=-0.4, speed=1.1, actual=None, v=12.0):
+    actual = gap if actual is None else actual
+    return [subject, scenario, crossing, decision, gap, wait, curb, cw, speed, actual, v, actual, 0.3]
+
+
+def _workbook(path, rows, sheet="FullData", columns=COLUMNS):
+    with pd.ExcelWriter(path, engine="openpyxl") as xl:
+        pd.DataFrame(rows, columns=columns).to_excel(xl, sheet_name=sheet, index=False)
+        pd.DataFrame({"results": [1, 2]}).to_excel(xl, sheet_name="Results", index=False)  # ignored
+    return path
+
+
+SMALL = [  # two subjects, three crossings, every decision code
+    _row(1, 1, 1, 0, 2.5, 0.0, 0.6, -0.5, 1.2),
+    _row(1, 1, 1, 1, 3.0, 2.1, 0.4, 0.3, 0.0),
+    _row(1, 1, 1, 2, 6.2, 5.0, -0.2, 0.1, 0.4, actual=6.0),
+    _row(1, 2, 1, 2, 7.5, 0.0, 0.5, 1.5, 1.3),
+    _row(2, 1, 1, 0, 1.8, 0.0, 0.7, -1.0, 1.0),
+    _row(2, 1, 1, 2, 5.1, 3.2, 0.2, 0.0, 0.2),
+]
+
+
+def test_workbook_gives_exactly_the_expected_parquet(tmp_path):
+    book = _workbook(tmp_path / "book.xlsx", SMALL)
+    proc = run_cli("import-ped", str(book), "--out", str(tmp_path / "vr"))
+    assert proc.returncode == 0, proc.stderr
+    got = pq.read_table(tmp_path / "vr" / "gap_decisions.parquet").to_pandas()
+    expected = pd.DataFrame(
+        {
+            "session": np.array([0, 0, 0, 1, 2, 2], dtype=np.int32),
+            "group": np.array([1, 1, 1, 1, 2, 2], dtype=np.int64),
+            "gap_s": [2.5, 3.0, 6.2, 7.5, 1.8, 5.1],
+            "wait_time_s": [0.0, 2.1, 5.0, 0.0, 0.0, 3.2],
+            "curb_distance_m": [0.6, 0.4, -0.2, 0.5, 0.7, 0.2],
+            "crosswalk_distance_m": [0.5, 0.3, 0.1, 1.5, 1.0, 0.0],
+            "speed_mps": [1.2, 0.0, 0.4, 1.3, 1.0, 0.2],
+            "actual_gap_s": [2.5, 3.0, 6.0, 7.5, 1.8, 5.1],
+            "vehicle_speed_mps": [12.0] * 6,
+            "accepted": [False, False, True, True, False, True],
+        }
+    )
+    pd.testing.assert_frame_equal(got, expected)
+    assert "p_true" not in got.columns
+    source = json.loads((tmp_path / "vr" / "source.json").read_text())
+    assert source["rows"] == 6 and source["crossings"] == 3 and source["subjects"] == 2 and source["scenarios"] == 2
+    assert source["decision_codes"] == {"0": 2, "1": 1, "2": 3} and source["sheet"] == "FullData"
+    assert len(source["sha256"]) == 64 and source["file"] == "book.xlsx"
+
+
+def _study(rng, subjects=14, scenarios=2, crossings=3):
+    """A workbook's worth of crossings: each crossing rejects gaps until one is accepted."""
+    rows = []
+    for s in range(1, subjects + 1):
+        for sc in range(1, scenarios + 1):
+            for c in range(1, crossings + 1):
+                wait = 0.0
+                while True:
+                    gap = float(rng.uniform(1, 9))
+                    take = rng.random() < 1 / (1 + np.exp(-(gap - 4.5)))
+                    rows.append(_row(s, sc, c, 2 if take else int(rng.integers(0, 2)), gap, wait, 0.5, float(rng.normal()), 1.0))
+                    wait += gap
+                    if take:
+                        break
+    return rows
+
+
+def test_training_on_imported_data_groups_folds_by_subject(tmp_path):
+    rng = np.random.default_rng(0)
+    frame, _ = import_vr_gapwise(_workbook(tmp_path / "study.xlsx", _study(rng)))
+    train_idx, test_idx, folds = splits(frame)
+    subject = frame["group"].to_numpy()
+    assert not set(subject[train_idx]) & set(subject[test_idx])
+    seen = [set(subject[b]) for _, b in folds]
+    assert all(not (seen[i] & seen[j]) for i in range(5) for j in range(i + 1, 5))  # no subject in two folds
+    for a, b in folds:
+        assert not set(subject[a]) & set(subject[b])
+    _, metrics = train(frame)
+    assert metrics["ground_truth"] is None and "no ground truth" in metrics["note"]
+    assert metrics["group_column"] == "group" and metrics["n_test_groups"] == len(set(subject[test_idx]))
+    assert 0.5 < metrics["model"]["roc_auc"] <= 1.0
+
+
+def test_train_and_eval_commands_on_imported_data(tmp_path):
+    rng = np.random.default_rng(1)
+    book = _workbook(tmp_path / "study.xlsx", _study(rng))
+    assert run_cli("import-ped", str(book), "--out", str(tmp_path / "vr")).returncode == 0
+    proc = run_cli("train-ped", "--data", str(tmp_path / "vr"), "--out", str(tmp_path / "m"))
+    assert proc.returncode == 0, proc.stderr
+    assert "no ground truth" in " ".join(proc.stdout.split())
+    metrics = json.loads((tmp_path / "m" / "metrics.json").read_text())
+    assert metrics["ground_truth"] is None and (tmp_path / "m" / "acceptance.png").stat().st_size > 1000
+    bins = metrics["acceptance"]
+    assert sum(b["count"] for b in bins) == metrics["n_test"] and all(b["share_lo"] <= b["share"] <= b["share_hi"] for b in bins)
+    proc = run_cli(
+        "eval-ped",
+        "--data",
+        str(tmp_path / "vr"),
+        "--model",
+        str(tmp_path / "m" / "gap_acceptance.skops"),
+        "--out",
+        str(tmp_path / "e.json"),
+    )
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads((tmp_path / "e.json").read_text())
+    assert set(result["scores"]) == {"model", "synthetic_behaviour"} and (tmp_path / "e.png").exists()
+
+
+@pytest.mark.parametrize(
+    ("case", "words"),
+    [
+        ("sheet", ["no sheet 'FullData'"]),
+        ("column", ["no column 'Pedestrian Speed Start Gap'"]),
+        ("cell", ["row 3", "'Cumulative Wait time'", "not a number"]),
+        ("no-accepted", ["no accepted gap"]),
+        ("not-a-workbook", ["not an Excel workbook"]),
+    ],
+)
+def test_bad_workbooks(tmp_path, case, words):
+    path = tmp_path / "bad.xlsx"
+    if case == "sheet":
+        _workbook(path, SMALL, sheet="Data")
+    elif case == "column":
+        _workbook(path, [r[:8] + r[9:] for r in SMALL], columns=[c for c in COLUMNS if c != "Pedestrian Speed Start Gap"])
+    elif case == "cell":
+        rows = [list(r) for r in SMALL]
+        rows[1][5] = "n/a"
+        _workbook(path, rows)
+    elif case == "no-accepted":
+        _workbook(path, [[*r[:3], 0, *r[4:]] for r in SMALL])
+    else:
+        path.write_text("SubjectID,ScenarioID\n1,1\n")
+    out = tmp_path / "vr"
+    assert_user_error(run_cli("import-ped", str(path), "--out", str(out)), *words)
+    assert not out.exists()
