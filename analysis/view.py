@@ -1,10 +1,17 @@
 """``bmpc view``: open recordings in the Rerun viewer, with a blueprint that shows the top-down
-scene (road, crosswalk, AVs, pedestrian, predicted rectangles) beside the time series (speed,
-acceleration, solve time)."""
+scene (road, crosswalk, AVs and their plans, pedestrians, predicted rectangles), framed on the
+crosswalk (``view.*`` of the config), beside the time series (speed, acceleration, solve time).
+
+It opens on the interaction: the time panel selects the interaction window of the first pedestrian
+who crossed (``focus``) and the web viewer's address carries the time cursor at their walk start
+(or, without a crossing, at the entry into the decision zone); ``--at`` moves it. ``--compare``
+merges both controllers' recordings of the episode into one (under ``bmpc/`` and ``baseline/``,
+one timeline) and shows the two scenes with their speed and acceleration overlaid."""
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -12,46 +19,128 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
 import rerun.blueprint as rrb
 
+from bmpc.analysis.definitions import interactions
+from bmpc.config import Config, from_dict
 from bmpc.errors import InputError
-from bmpc.record import APP_ID, PLOTS, recording_path
+from bmpc.record import APP_ID, PLOTS, TIMELINE, Recording, av_color, read, recording_path
 
 
-def blueprint() -> rrb.Blueprint:
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial2DView(
-                name="crosswalk, top-down",
-                origin="world",
-                visual_bounds=rrb.VisualBounds2D(x_range=[-45.0, 75.0], y_range=[-12.0, 12.0]),
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(name="speed [m/s]", origin=f"{PLOTS}/speed"),
-                rrb.TimeSeriesView(name="acceleration [m/s^2]", origin=f"{PLOTS}/accel"),
-                rrb.TimeSeriesView(name="solve time [ms]", origin=f"{PLOTS}/solve_time_ms"),
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
+@dataclass(frozen=True)
+class Focus:
+    """Where the viewer opens: the time cursor and the selected interaction window [s]."""
+
+    at: float
+    window: tuple[float, float]
+    end: float  # the episode's last logged time
+
+
+def focus(rec: Recording) -> Focus:
+    """The walk start of the first pedestrian who crossed (or, without a crossing, pedestrian 0's
+    entry into the decision zone) and that pedestrian's interaction window."""
+    cfg = from_dict(json.loads(rec.meta["config"]))
+    rows = interactions(cfg, rec)
+    row = next((r for r in rows if r["crossed"]), rows[0])
+    end = float(rec.pedestrian["t"].max())
+    at = float(row.get("origin", 0.0))
+    start, stop = float(row.get("t_start", at)), float(row.get("t_end", at))
+    return Focus(at, (min(start, at), max(stop, at)), end)
+
+
+def _scene_view(cfg: Config, origin: str, name: str) -> rrb.Spatial2DView:
+    v = cfg.view
+    return rrb.Spatial2DView(
+        name=name, origin=origin, visual_bounds=rrb.VisualBounds2D(x_range=[v.x_min, v.x_max], y_range=[v.y_min, v.y_max])
     )
 
 
-def select(run_dir: Path, episode: int, controller: str) -> list[Path]:
+def blueprint(cfg: Config | None = None, window: tuple[float, float] | None = None, compare: bool = False) -> rrb.Blueprint:
+    """The top-down scene (framed by ``view.*``) beside speed, acceleration and solve time; with
+    ``compare`` the two controllers' scenes one above the other and their curves overlaid. The time
+    panel selects ``window`` (the interaction)."""
+    cfg = cfg if cfg is not None else Config()
+    if compare:
+        scenes = rrb.Vertical(_scene_view(cfg, "bmpc/world", "B-MPC"), _scene_view(cfg, "baseline/world", "baseline"))
+        series = [
+            rrb.TimeSeriesView(
+                name=f"{label} (B-MPC and baseline)", origin="/", contents=[f"{c}/{PLOTS}/{what}/**" for c in ("bmpc", "baseline")]
+            )
+            for what, label in (("speed", "speed [m/s]"), ("accel", "acceleration [m/s^2]"))
+        ]
+    else:
+        scenes = _scene_view(cfg, "world", "crosswalk, top-down")
+        series = [
+            rrb.TimeSeriesView(name="speed [m/s]", origin=f"{PLOTS}/speed"),
+            rrb.TimeSeriesView(name="acceleration [m/s^2]", origin=f"{PLOTS}/accel"),
+            rrb.TimeSeriesView(name="solve time [ms]", origin=f"{PLOTS}/solve_time_ms"),
+        ]
+    panel = {}
+    if window is not None:  # play the selection in a loop: the cursor stays inside it
+        lo, hi = (round(t * 1e9) for t in window)
+        panel = {"time_selection": rrb.components.AbsoluteTimeRange(lo, hi), "loop_mode": "selection", "play_state": "playing"}
+    layout = (
+        rrb.Vertical(scenes, rrb.Horizontal(*series), row_shares=[3, 2]) if not compare else rrb.Horizontal(scenes, rrb.Vertical(*series))
+    )
+    return rrb.Blueprint(layout, rrb.TimePanel(timeline=TIMELINE, state="collapsed", **panel), collapse_panels=True)
+
+
+COMPARE_STYLE = {"bmpc": ("B-MPC", 0.0), "baseline": ("baseline", 0.55)}  # series name prefix, blend toward white
+
+
+def compare_recording(files: list[Path], out: Path) -> Path:
+    """One recording holding both controllers' episode under ``bmpc/`` and ``baseline/``, on one timeline."""
+    import rerun as rr
+    from rerun.chunk import Chunk, ChunkStore, RrdReader
+
+    chunks = []
+    for path in files:
+        controller = read(path).meta["controller"]
+        label, shade = COMPARE_STYLE[controller]
+        for ch in RrdReader(path).store().stream().to_chunks():
+            entity = ch.entity_path.lstrip("/")
+            if ch.is_static and entity.startswith(f"{PLOTS}/"):  # a series' colour and name: tell the controllers apart
+                av = int(entity.rsplit("/", 1)[1])
+                color = tuple(int(c + shade * (255 - c)) for c in av_color(av))
+                chunks.append(
+                    Chunk.from_columns(f"{controller}/{entity}", [], rr.SeriesLines.columns(colors=[color], names=[f"{label} AV {av}"]))
+                )
+                continue
+            chunks.append(ch.with_entity_path(f"{controller}/{entity}"))
+    ChunkStore.from_chunks(chunks).write_rrd(out, application_id=APP_ID, recording_id="compare")
+    return out
+
+
+def select(run_dir: Path, episode: int, controller: str, compare: bool = False) -> list[Path]:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: folder not found")
-    controllers = ("bmpc", "baseline") if controller == "both" else (controller,)
+    controllers = ("bmpc", "baseline") if controller == "both" or compare else (controller,)
     if controller not in ("both", "bmpc", "baseline"):
         raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc, baseline or both)")
     files = [recording_path(run_dir, c, episode) for c in controllers]
     found = [f for f in files if f.exists()]
     if not found:
         raise InputError(f"{run_dir}: no recording of episode {episode} ({', '.join(str(f) for f in files)})")
+    if compare and len(found) < 2:
+        missing = next(f for f in files if not f.exists())
+        raise InputError(f"--compare: episode {episode} has no recording of the other controller ({missing})")
     return found
+
+
+def opening(files: list[Path], at: float | None) -> Focus:
+    """Where to open ``files`` (the first one's focus); ``at`` overrides the cursor and must lie in the episode."""
+    rec = read(files[0])
+    f = focus(rec)
+    if at is None:
+        return f
+    if not 0.0 <= at <= f.end:
+        raise InputError(f"--at {at:g}: outside the episode (0 to {f.end:g} s)")
+    return Focus(at, f.window, f.end)
 
 
 def check_port(port: int) -> None:
@@ -69,16 +158,22 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def web_url(web_port: int, grpc_port: int) -> str:
-    return f"http://127.0.0.1:{web_port}/?url={quote(f'rerun+http://127.0.0.1:{grpc_port}/proxy', safe='')}"
+def web_url(web_port: int, grpc_port: int, at: float | None = None) -> str:
+    """The web viewer's address; ``at`` puts the time cursor there (a ``#when=`` fragment)."""
+    when = f"#when={TIMELINE}@{at:.3f}s" if at is not None else ""
+    return f"http://127.0.0.1:{web_port}/?url={quote(f'rerun+http://127.0.0.1:{grpc_port}/proxy{when}', safe='')}"
 
 
 @contextlib.contextmanager
-def _blueprint_file() -> Iterator[Path]:
+def _viewer_files(files: list[Path], where: Focus, compare: bool) -> Iterator[tuple[list[Path], Path]]:
+    """The recordings to open (with ``compare``, the merged one) and the blueprint file."""
+    cfg = from_dict(json.loads(read(files[0]).meta["config"]))
     with tempfile.TemporaryDirectory(prefix="bmpc-view-") as folder:
         path = Path(folder) / "bmpc.rbl"
-        blueprint().save(APP_ID, str(path))
-        yield path
+        blueprint(cfg, where.window, compare).save(APP_ID, str(path))
+        if compare:
+            files = [compare_recording(files, Path(folder) / "compare.rrd")]
+        yield files, path
 
 
 def viewer_command(files: list[Path], blueprint_path: Path, web_port: int | None, grpc_port: int | None) -> list[str]:
@@ -90,30 +185,33 @@ def viewer_command(files: list[Path], blueprint_path: Path, web_port: int | None
     return cmd
 
 
-def view(files: list[Path], web_port: int | None = None, announce=print) -> int:
-    """Run the viewer until it exits or Ctrl-C (or SIGTERM); never leaves a server process behind."""
+def view(files: list[Path], web_port: int | None = None, announce=print, at: float | None = None, compare: bool = False) -> int:
+    """Run the viewer until it exits or Ctrl-C (or SIGTERM); never leaves a server process behind.
+
+    It opens on the interaction (``focus``; ``at`` moves the cursor); ``compare`` shows both controllers."""
+    where = opening(files, at)
+    if web_port is not None:
+        check_port(web_port)
 
     def stop(signum, frame):
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, stop)
     try:
-        return _run(files, web_port, announce)
+        return _run(files, web_port, announce, where, compare)
     finally:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _run(files: list[Path], web_port: int | None, announce) -> int:
-    if web_port is not None:
-        check_port(web_port)
-    with _blueprint_file() as bp:
+def _run(files: list[Path], web_port: int | None, announce, where: Focus, compare: bool) -> int:
+    with _viewer_files(files, where, compare) as (shown, bp):
         grpc_port = free_port() if web_port is not None else None
         # The viewer's own output is discarded: a pipe nobody reads would fill and block it.
         proc = subprocess.Popen(
-            viewer_command(files, bp, web_port, grpc_port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+            viewer_command(shown, bp, web_port, grpc_port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )
         if web_port is not None:
-            announce(f"Web viewer: {web_url(web_port, grpc_port)}")
+            announce(f"Web viewer: {web_url(web_port, grpc_port, where.at)}")
         try:
             return proc.wait()
         except KeyboardInterrupt:
@@ -129,4 +227,4 @@ def _run(files: list[Path], web_port: int | None, announce) -> int:
                     proc.wait()
 
 
-__all__ = ["blueprint", "select", "view", "web_url"]
+__all__ = ["blueprint", "focus", "opening", "select", "view", "web_url"]

@@ -214,6 +214,16 @@ class Sim:
 
 
 @dataclass(frozen=True)
+class View:
+    """How ``bmpc view`` frames the top-down scene (presentation only: not part of ``config_hash``)."""
+
+    x_min: float = _f(-60.0, -1000, 1000, "left edge of the scene's visual bounds [m]")
+    x_max: float = _f(60.0, -1000, 1000, "right edge of the scene's visual bounds [m]")
+    y_min: float = _f(-8.0, -100, 100, "lower edge of the scene's visual bounds [m]")
+    y_max: float = _f(8.0, -100, 100, "upper edge of the scene's visual bounds [m]")
+
+
+@dataclass(frozen=True)
 class Config:
     dt: float = _f(0.1, 0.01, 1.0, "control and simulation step [s]")
     horizon_steps: int = _f(50, 5, 200, "N, steps of the prediction and planning horizon [-]")
@@ -225,6 +235,7 @@ class Config:
     predictor: Predictor = field(default_factory=Predictor)
     traffic: Traffic = field(default_factory=Traffic)
     sim: Sim = field(default_factory=Sim)
+    view: View = field(default_factory=View)
 
     @property
     def horizon_s(self) -> float:
@@ -237,7 +248,8 @@ def to_dict(cfg: Config) -> dict[str, Any]:
 
 def config_hash(cfg: Config) -> str:
     """A stable 16-hex-digit digest of the effective configuration."""
-    text = json.dumps(to_dict(cfg), sort_keys=True, separators=(",", ":"))
+    data = {k: v for k, v in to_dict(cfg).items() if k != "view"}  # presentation only
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -299,6 +311,8 @@ def _validate(cfg: Config) -> Config:
         ("road.decision_zone_start < road.decision_zone_end", cfg.road.decision_zone_start < cfg.road.decision_zone_end),
         ("road.sidewalk_y < road.near_curb_y", cfg.road.sidewalk_y < cfg.road.near_curb_y),
         ("road.far_curb_y < road.far_sidewalk_y", cfg.road.far_curb_y < cfg.road.far_sidewalk_y),
+        ("view.x_min < view.x_max", cfg.view.x_min < cfg.view.x_max),
+        ("view.y_min < view.y_max", cfg.view.y_min < cfg.view.y_max),
     ]
     for text, ok in pairs:
         if not ok:

@@ -36,6 +36,7 @@ returns), not identical bytes.
 
 from __future__ import annotations
 
+import itertools
 import json
 import tempfile
 from dataclasses import dataclass, field
@@ -50,6 +51,7 @@ from rerun.chunk import Chunk, ChunkStore
 
 from bmpc.config import Config, to_dict
 from bmpc.errors import InputError
+from bmpc.frame import Frame
 
 # The run-folder layout: DIR/manifest.json and DIR/recordings/<controller>/ped-<index:06d>.rrd.
 MANIFEST = "manifest.json"
@@ -81,6 +83,7 @@ class AVTrack:
     iterations: list[int] = field(default_factory=list)
     windows: list[int] = field(default_factory=list)
     combinations: list[int] = field(default_factory=list)
+    plan_x: list[np.ndarray] = field(default_factory=list)  # per step the planned centres every 0.5 s of the horizon
     arrival_t: float | None = None
 
 
@@ -107,6 +110,7 @@ class PedTrack:
     truth: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state")})
     estimate: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state", "p_cross", "gap_p")})
     boxes: list[np.ndarray] = field(default_factory=list)  # per step (n, 4) retained rectangles
+    box_cross: list[np.ndarray] = field(default_factory=list)  # per step (n,) whether each rectangle is of a cross mode
 
 
 @dataclass
@@ -126,6 +130,7 @@ APP_ID = "bmpc"
 TIMELINE = "sim_time"
 EPISODE = "episode"
 SCENE = "world/scene"
+PREDICTION_STRIDE = 5  # rows of the horizon kept in the recording: every 0.5 s
 SCHEMA_VERSION = 2  # 1: one pedestrian under pedestrian/ (no version recorded); 2: pedestrians/<j>/
 PED_WORLD = "world/pedestrians"  # /<j>/{true,estimate,prediction}
 AV_BOX = "world/avs"
@@ -150,22 +155,95 @@ def _box(x0: float, x1: float, y0: float, y1: float) -> tuple[list[float], list[
     return [(x0 + x1) / 2, (y0 + y1) / 2], [(x1 - x0) / 2, (y1 - y0) / 2]
 
 
-def _scene(cfg: Config) -> list[Chunk]:
+AV_COLORS = [(31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207), (188, 189, 34), (140, 86, 75), (227, 119, 194)]
+PED_COLOR = (214, 39, 40)  # the true body; the estimate is a black point
+KEEP_COLOR, CROSS_COLOR = (70, 130, 230), (255, 140, 0)  # predicted rectangles by mode, faded along the horizon
+
+
+def av_color(av_id: int) -> tuple[int, int, int]:
+    """One colour per AV, the same in the scene and in every plot."""
+    return AV_COLORS[av_id % len(AV_COLORS)]
+
+
+def _filled(x0: float, x1: float, y0: float, y1: float) -> tuple[list[float], list[float], float]:
+    """A Boxes2D drawn filled: the outline's thickness covers the inside (centre, half sizes, radius)."""
+    r = min(x1 - x0, y1 - y0) / 4
+    return [(x0 + x1) / 2, (y0 + y1) / 2], [(x1 - x0) / 2 - r, (y1 - y0) / 2 - r], r
+
+
+def _static(entity: str, archetype, draw_order: float, **fields) -> list[Chunk]:
+    """One static row of ``archetype`` with every instance in ``fields`` (lists of equal length),
+    and its draw order (a component of its own row)."""
+    n = len(next(iter(fields.values())))
+    rows = archetype.columns(**fields).partition([n])
+    return [Chunk.from_columns(entity, [], rows), Chunk.from_columns(entity, [], archetype.columns(draw_order=[draw_order]))]
+
+
+def _scene(cfg: Config, frames: list[Frame]) -> list[Chunk]:
+    """The map to scale: sidewalks, road, lane lines, crosswalk stripes, the decision zone of every
+    pedestrian's frame, and labels placed apart from each other."""
     road, cw = cfg.road, cfg.road.crosswalk_width / 2
     x_lo, x_hi = road.destination_x, cfg.traffic.x_spawn
-    items = {
-        "road": (_box(x_lo, x_hi, road.near_curb_y, road.far_curb_y), [90, 90, 90, 255]),
-        "lane": (_box(x_lo, x_hi, *road.lane_y), [120, 120, 120, 255]),
-        "crosswalk": (_box(-cw, cw, road.near_curb_y, road.far_curb_y), [230, 230, 230, 255]),
-        "decision_zone": (
-            _box(road.decision_zone_start, road.decision_zone_end, road.sidewalk_y - 1, road.near_curb_y),
-            [80, 160, 80, 255],
-        ),
+    near, far = road.near_curb_y, road.far_curb_y
+    walk = (200, 200, 190)
+    fills = [((x_lo, x_hi, road.sidewalk_y - 1.5, near), walk), ((x_lo, x_hi, far, road.far_sidewalk_y + 1.5), walk)]
+    fills.append(((x_lo, x_hi, near, far), (85, 85, 85)))
+    parts = [_filled(*box) for box, _ in fills]
+    out = _static(
+        f"{SCENE}/ground",
+        rr.Boxes2D,
+        -30.0,
+        centers=[c for c, _, _ in parts],
+        half_sizes=[h for _, h, _ in parts],
+        radii=[r for _, _, r in parts],
+        colors=[c for _, c in fills],
+    )
+    stripes = np.arange(near + 0.25, far, 1.0)
+    out += _static(
+        f"{SCENE}/crosswalk",
+        rr.Boxes2D,
+        -20.0,
+        centers=[[0.0, y + 0.25] for y in stripes],
+        half_sizes=[[cw - 0.125, 0.125]] * len(stripes),
+        radii=[0.125] * len(stripes),
+        colors=[(240, 240, 240)] * len(stripes),
+    )
+    divider = near + road.lane_width
+    lines = [[[x_lo, y], [x_hi, y]] for y in (near, divider, far)]
+    out += _static(f"{SCENE}/lines", rr.LineStrips2D, -25.0, strips=lines, colors=[(250, 250, 250)] * 3, radii=[0.06] * 3)
+    zones = []
+    for fr in dict.fromkeys(frames):  # each frame once
+        xs = sorted((fr.x(road.decision_zone_start), fr.x(road.decision_zone_end)))
+        ys = sorted((fr.y(road.sidewalk_y - 0.6), fr.y(near)))
+        zones.append(_box(xs[0], xs[1], ys[0], ys[1]))
+    if zones:
+        out += _static(
+            f"{SCENE}/decision_zone",
+            rr.Boxes2D,
+            -10.0,
+            centers=[z[0] for z in zones],
+            half_sizes=[z[1] for z in zones],
+            colors=[(60, 170, 60)] * len(zones),
+            radii=[0.12] * len(zones),
+        )
+    labels = {
+        "AV lane (AVs drive toward -x)": (40.0, road.lane_center_y),
+        "other lane": (40.0, divider + road.lane_width / 2),
+        "crosswalk": (0.0, far + 0.9),
+        "decision zone": ((road.decision_zone_start + road.decision_zone_end) / 2, road.sidewalk_y - 2.3),
+        "near sidewalk": (-40.0, road.sidewalk_y - 0.6),
+        "far sidewalk": (-40.0, road.far_sidewalk_y + 0.6),
     }
-    return [
-        Chunk.from_columns(f"{SCENE}/{name}", [], rr.Boxes2D.columns(centers=[center], half_sizes=[half], colors=[color], labels=[name]))
-        for name, ((center, half), color) in items.items()
-    ]
+    out += _static(
+        f"{SCENE}/labels",
+        rr.Points2D,
+        50.0,
+        positions=list(labels.values()),
+        labels=list(labels),
+        radii=[0.01] * len(labels),
+        colors=[(20, 20, 20)] * len(labels),
+    )
+    return out
 
 
 def encode(cfg: Config, log: EpisodeLog) -> bytes:
@@ -193,7 +271,7 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     values = {k: [v] for k, v in meta.items()}
     values["schema_version"] = [SCHEMA_VERSION]
     out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[json.dumps(to_dict(cfg), sort_keys=True)])))
-    out += _scene(cfg)
+    out += _scene(cfg, [Frame.of(cfg, p.info["side"], p.info["direction"]) for p in log.peds.values()])
     half_b = cfg.pedestrian.body_size / 2
     for j, ped in log.peds.items():
         t = np.asarray(ped.t)
@@ -204,12 +282,23 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         send(f"{PEDS}/{j}/true", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
         send(f"{PEDS}/{j}/estimate", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
         centers = np.stack([tr["x"], tr["y"]], axis=1)
-        send(f"{PED_WORLD}/{j}/true", t, rr.Boxes2D.columns(centers=centers, half_sizes=np.full((len(t), 2), half_b)))
-        send(f"{PED_WORLD}/{j}/estimate", t, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
+        n = len(t)
+        body = rr.Boxes2D.columns(
+            centers=centers,
+            half_sizes=np.full((n, 2), half_b / 2),
+            radii=np.full(n, half_b / 2),
+            colors=[PED_COLOR] * n,
+            labels=[f"P{j}"] * n,
+        )
+        send(f"{PED_WORLD}/{j}/true", t, body)
+        positions = np.stack([est["x"], est["y"]], axis=1)
+        send(f"{PED_WORLD}/{j}/estimate", t, rr.Points2D.columns(positions=positions, radii=np.full(n, 0.12), colors=[(0, 0, 0)] * n))
         boxes = np.concatenate(ped.boxes) if ped.boxes else np.zeros((0, 4))
         columns = rr.Boxes2D.columns(
             centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
             half_sizes=np.stack([(boxes[:, 1] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 2]) / 2], axis=1),
+            colors=_box_colors(cfg, ped),
+            radii=np.full(len(boxes), 0.05),
         )
         send(f"{PED_WORLD}/{j}/prediction", t, columns.partition([len(b) for b in ped.boxes]))
     veh = cfg.vehicle
@@ -220,12 +309,23 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         n = len(ta)
         c = np.repeat(np.stack([xs, np.full(n, cfg.road.lane_center_y)], axis=1), 2, axis=0)
         h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
-        send(f"{AV_BOX}/{av_id}", ta, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
+        color = av_color(av_id)
+        faint = (*color, 90)
+        boxes = rr.Boxes2D.columns(
+            centers=c, half_sizes=h, colors=[(*color, 255), faint] * n, labels=[f"AV {av_id}", ""] * n, radii=[0.12, 0.04] * n
+        )
+        send(f"{AV_BOX}/{av_id}", ta, boxes.partition(np.full(n, 2)))
+        if track.plan_x:
+            px = np.concatenate(track.plan_x)
+            plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
+            points = rr.Points2D.columns(positions=plan, radii=np.full(len(px), 0.25), colors=[color] * len(px))
+            send(f"{AV_BOX}/{av_id}/plan", ta, points.partition([len(x) for x in track.plan_x]))
         fields = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
         arrival = np.full(n, np.nan if track.arrival_t is None else track.arrival_t)
         send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields, spawn_t=np.full(n, track.spawn_t), arrival_t=arrival))
         for name, series in (("speed", fields["v"]), ("accel", fields["a"]), ("solve_time_ms", fields["solve_time_s"] * 1e3)):
             send(f"{PLOTS}/{name}/{av_id}", ta, rr.Scalars.columns(scalars=series))
+            out.append(Chunk.from_columns(f"{PLOTS}/{name}/{av_id}", [], rr.SeriesLines.columns(colors=[color], names=[f"AV {av_id}"])))
     for kind in EVENT_KINDS:
         evs = [e for e in log.events if e.kind == kind]
         if not evs:
@@ -241,6 +341,19 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
             extra["accepted"] = np.array([e.accepted for e in evs])
         send(f"{EVENTS}/{kind}", te, rr.AnyValues.columns(**extra))
     return out
+
+
+def _box_colors(cfg: Config, ped: PedTrack) -> np.ndarray:
+    """(n, 4) RGBA per logged rectangle: keep / cross by mode, alpha fading along the horizon."""
+    per_mode = max(cfg.horizon_steps // PREDICTION_STRIDE, 1)
+    parts = []
+    for cross in ped.box_cross:
+        cross = np.asarray(cross, dtype=bool)
+        row = np.arange(len(cross)) % per_mode
+        rgb = np.where(cross[:, None], CROSS_COLOR, KEEP_COLOR)
+        alpha = (230 - 170 * row / max(per_mode - 1, 1)).astype(int)
+        parts.append(np.column_stack([rgb, alpha]))
+    return np.concatenate(parts).astype(np.uint8) if parts else np.zeros((0, 4), dtype=np.uint8)
 
 
 # -- reading -------------------------------------------------------------------------------------
@@ -331,3 +444,53 @@ def read(path: Path) -> Recording:
     columns = ["kind", "t", "av", "ped", "value"]
     events = pd.concat(parts[EVENTS], ignore_index=True) if parts[EVENTS] else pd.DataFrame(columns=columns)
     return Recording(path, meta, ped, avs, events, peds)
+
+
+@dataclass
+class Geometry:
+    """What the scene shows at each logged time, for figures: every AV's planned centres and every
+    pedestrian's retained rectangles (with whether each is of a cross mode)."""
+
+    plans: dict[int, tuple[np.ndarray, list[np.ndarray]]]  # AV -> (times, planned centres x per time)
+    rects: dict[int, tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]]  # ped -> (times, (n, 4) rects, (n,) cross)
+
+
+def _lists(batch: pa.RecordBatch, name: str) -> list[np.ndarray]:
+    col = batch.column(name)
+    offsets = col.offsets.to_numpy()
+    flat = np.asarray(pc.list_flatten(col).to_numpy(zero_copy_only=False))
+    if flat.dtype == object:  # fixed-size lists (positions): one (2,) array per instance
+        flat = np.stack(flat) if len(flat) else np.zeros((0, 2))
+    return [flat[a:b] for a, b in itertools.pairwise(offsets)]
+
+
+def read_geometry(path: Path) -> Geometry:
+    """The plans and predicted rectangles of a recording written by ``encode``."""
+    from rerun.chunk import RrdReader
+
+    plans: dict[int, tuple[list, list]] = {}
+    rects: dict[int, tuple[list, list, list]] = {}
+    cross_rgb = (CROSS_COLOR[0] << 24) | (CROSS_COLOR[1] << 16) | (CROSS_COLOR[2] << 8)
+    for ch in RrdReader(Path(path)).store().stream().to_chunks():
+        parts = ch.entity_path.lstrip("/").split("/")
+        if len(parts) == 4 and parts[:2] == ["world", "avs"] and parts[3] == "plan":
+            batch = ch.to_record_batch()
+            t = _column(batch, TIMELINE)
+            xs = [p[:, 0] for p in _lists(batch, "Points2D:positions")]
+            entry = plans.setdefault(int(parts[2]), ([], []))
+            entry[0].extend(t)
+            entry[1].extend(xs)
+        elif len(parts) == 4 and parts[:2] == ["world", "pedestrians"] and parts[3] == "prediction":
+            batch = ch.to_record_batch()
+            t = _column(batch, TIMELINE)
+            centers, halves = _lists(batch, "Boxes2D:centers"), _lists(batch, "Boxes2D:half_sizes")
+            colors = _lists(batch, "Boxes2D:colors")
+            entry = rects.setdefault(int(parts[2]), ([], [], []))
+            entry[0].extend(t)
+            for c, h, col in zip(centers, halves, colors, strict=True):
+                entry[1].append(np.column_stack([c[:, 0] - h[:, 0], c[:, 0] + h[:, 0], c[:, 1] - h[:, 1], c[:, 1] + h[:, 1]]))
+                entry[2].append((col.astype(np.int64) & 0xFFFFFF00) == cross_rgb)
+    return Geometry(
+        {k: (np.asarray(t), x) for k, (t, x) in plans.items()},
+        {k: (np.asarray(t), r, c) for k, (t, r, c) in rects.items()},
+    )

@@ -482,13 +482,46 @@ def view_cmd(
     controller: Annotated[str, typer.Option(help="bmpc, baseline or both.")] = "both",
     web: Annotated[bool, typer.Option("--web", help="Serve the Rerun web viewer on 127.0.0.1 instead of the native viewer.")] = False,
     port: Annotated[int, typer.Option(min=1, max=65535, help="Port of the web viewer (with --web).")] = 9090,
+    at: Annotated[
+        float | None, typer.Option(help="Open at this time [s] instead of the walk start (or the entry into the decision zone).")
+    ] = None,
+    compare: Annotated[bool, typer.Option("--compare", help="Both controllers side by side on one timeline.")] = False,
 ) -> None:
-    """Open recordings in the Rerun viewer: top-down scene beside speed, acceleration and solve time."""
+    """Open recordings in the Rerun viewer: top-down scene beside speed, acceleration and solve time, at the interaction."""
     from bmpc.analysis.view import select, view
 
-    files = select(run_dir, episode, controller)
-    code = view(files, port if web else None, announce=lambda line: print(line, flush=True))
+    files = select(run_dir, episode, controller, compare)
+    code = view(files, port if web else None, announce=lambda line: print(line, flush=True), at=at, compare=compare)
     raise typer.Exit(code)
+
+
+@app.command("figure")
+def figure_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="Run folder written by bmpc simulate.")],
+    episode: Annotated[int, typer.Option(min=0, help="Episode index.")] = 0,
+    controller: Annotated[str, typer.Option(help="bmpc or baseline.")] = "bmpc",
+    times: Annotated[
+        str | None, typer.Option(help="Comma-separated instants [s] [default: the AV starts slowing, starts accelerating, passes].")
+    ] = None,
+    out_file: Annotated[Path | None, typer.Option("--out", help="PNG file [RUN/figures/fig7-<controller>-<episode>.png].")] = None,
+) -> None:
+    """The paper's Fig. 7 for one episode: AV plan points, pedestrian path, predicted rectangles at a few instants."""
+    from bmpc.analysis.fig7 import write
+    from bmpc.analysis.view import select
+
+    if controller not in ("bmpc", "baseline"):
+        raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc or baseline)")
+    instants = None
+    if times is not None:
+        try:
+            instants = [float(t) for t in times.split(",")]
+        except ValueError:
+            raise InputError(f"--times {times!r}: give comma-separated seconds, e.g. 12,15.5,18") from None
+    (path,) = select(run_dir, episode, controller)
+    out_file = out_file or Path(run_dir) / "figures" / f"fig7-{controller}-{episode:06d}.png"
+    result = write(path, out_file, instants)
+    moments = ", ".join(f"{t:.1f} s" for t in result.times)
+    out.print(f"wrote {out_file}: AV {result.av}, pedestrian {result.ped}, at {moments}; {result.rectangles} predicted rectangles")
 
 
 def main(argv: list[str] | None = None) -> None:

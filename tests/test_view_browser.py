@@ -17,6 +17,7 @@ import pytest
 from PIL import Image
 
 from bmpc import record
+from bmpc.analysis.view import focus
 from bmpc.record import recording_path
 from bmpc.sim.episode import run_episode
 
@@ -46,9 +47,24 @@ def _near(img: np.ndarray, rgb, tol: int = 30) -> int:
     return int((np.abs(img[..., :3].astype(int) - np.array(rgb)) <= tol).all(axis=-1).sum())
 
 
+def _look(img: np.ndarray) -> dict:
+    """What the screenshot shows: the scene panel is the top ~58 % (below the menu bar), the time
+    series the bottom band above the time panel."""
+    h = img.shape[0]
+    scene, plots = img[45 : int(0.58 * h)], img[int(0.62 * h) : h - 40].astype(int)
+    ground = _near(scene, (85, 85, 85), 12) + _near(scene, (200, 200, 190), 12)
+    return {
+        "zone": _near(scene, (60, 170, 60)),
+        "ground": ground / (scene.shape[0] * scene.shape[1]),
+        "pedestrian": _near(scene, record.PED_COLOR, 25),
+        "av": sum(_near(scene, c, 25) for c in record.AV_COLORS[:3]),
+        "curves": int(((plots.max(axis=-1) - plots.min(axis=-1)) > 80).sum()),  # coloured AV curves
+    }
+
+
 @pytest.mark.parametrize(
     ("artifact", "overrides"),
-    [("viewer.png", {}), ("viewer-crowd.png", {"sim.pedestrians": 4, "sim.arrival_window": 8.0})],
+    [("viewer.png", {}), ("viewer-crowd.png", {"sim.pedestrians": 4, "sim.arrival_window": 3.0})],
     ids=["one-pedestrian", "crowded"],
 )
 def test_web_viewer_shows_the_recording(tmp_path, model, chromium, artifact, overrides):
@@ -80,20 +96,30 @@ def test_web_viewer_shows_the_recording(tmp_path, model, chromium, artifact, ove
             browser = pw.chromium.launch(executable_path=chromium, args=ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 850})
             page.goto(url)
-            deadline, zone, curves = time.time() + 150, 0, 0
+            deadline, seen = time.time() + 150, {}
             while time.time() < deadline:
                 time.sleep(5)
                 page.screenshot(path=str(shot))
-                img = np.asarray(Image.open(shot).convert("RGB"))
-                w = img.shape[1]
-                zone = _near(img[:, : int(0.6 * w)], (80, 160, 80))  # the decision zone, drawn in the scene
-                right = img[60:, int(0.62 * w) :].astype(int)
-                curves = int(((right.max(axis=-1) - right.min(axis=-1)) > 80).sum())  # coloured AV curves
-                if zone > 20 and curves > 500:
+                seen = _look(np.asarray(Image.open(shot).convert("RGB")))
+                if seen["zone"] > 20 and seen["ground"] > 0.2 and seen["pedestrian"] > 5 and seen["av"] > 10 and seen["curves"] > 500:
                     break
+            # Mid-interaction (the README's screenshots): type the focus time into the time panel's
+            # field, since rerun 0.41 offers no way to open a served recording at a time.
+            at = focus(record.read(path)).at + 0.3
+            page.mouse.dblclick(1300, 836)
+            page.keyboard.press("Control+A")
+            page.keyboard.type(f"+{at:.3f}s")
+            page.keyboard.press("Enter")
+            time.sleep(5)
+            page.screenshot(path=str(shot))
+            middle = _look(np.asarray(Image.open(shot).convert("RGB")))
             browser.close()
-        assert zone > 20, "the scene (decision zone) did not appear"
-        assert curves > 500, "the time series did not appear"
+        assert middle["pedestrian"] > 5 and middle["ground"] > 0.2, f"the scene at {at:.1f} s: {middle}"
+        assert seen["zone"] > 20, "the scene (decision zone) did not appear"
+        assert seen["ground"] > 0.2, f"the framed road and sidewalks cover only {seen['ground']:.0%} of the scene panel"
+        assert seen["pedestrian"] > 5, "the pedestrian's colour does not appear in the scene"
+        assert seen["av"] > 10, "no AV's colour appears in the scene"
+        assert seen["curves"] > 500, "the time series did not appear"
         if os.environ.get("BMPC_ARTIFACTS"):  # keep the screenshot (the README's comes from here)
             artifacts = Path(os.environ["BMPC_ARTIFACTS"])
             artifacts.mkdir(parents=True, exist_ok=True)

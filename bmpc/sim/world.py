@@ -46,13 +46,12 @@ from bmpc.frame import Frame
 from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.pedestrian.predictor import Prediction, Predictor
-from bmpc.record import AVTrack, EpisodeLog, Event, PedTrack
+from bmpc.record import PREDICTION_STRIDE, AVTrack, EpisodeLog, Event, PedTrack
 from bmpc.seeding import pedestrian_streams, streams
 from bmpc.traffic import TrafficStream
 from bmpc.vehicle import AV, arrived, footprints_overlap, overlaps_leader
 
 CONTROLLERS = ("bmpc", "baseline")
-PREDICTION_STRIDE = 5  # rows of the horizon kept in the recording: every 0.5 s
 ORIGINS = (("near", 1), ("near", -1), ("far", 1), ("far", -1))
 
 
@@ -321,6 +320,9 @@ def _log_pedestrian(w: Walker, t: float, retained: tuple) -> None:
     est["gap_p"].append(pred.gap_p)
     rows = [m.rects[PREDICTION_STRIDE - 1 :: PREDICTION_STRIDE] for m in retained]
     track.boxes.append(np.concatenate(rows) if rows else np.zeros((0, 4)))
+    track.box_cross.append(
+        np.concatenate([np.full(len(r), m.name != "keep") for r, m in zip(rows, retained, strict=True)]) if rows else np.zeros(0, bool)
+    )
 
 
 def _log_av(track: AVTrack, t: float, ego: EgoState, plan: Plan, dt: float) -> None:
@@ -337,3 +339,4 @@ def _log_av(track: AVTrack, t: float, ego: EgoState, plan: Plan, dt: float) -> N
     track.iterations.append(plan.iterations)
     track.windows.append(plan.windows)
     track.combinations.append(plan.combinations)
+    track.plan_x.append(np.asarray(plan.x[PREDICTION_STRIDE::PREDICTION_STRIDE], dtype=float))
