@@ -171,6 +171,12 @@ def _filled(x0: float, x1: float, y0: float, y1: float) -> tuple[list[float], li
     return [(x0 + x1) / 2, (y0 + y1) / 2], [(x1 - x0) / 2 - r, (y1 - y0) / 2 - r], r
 
 
+def _static_row(entity: str, archetype, **fields) -> Chunk:
+    """One static row of ``archetype`` whose instances are the lists in ``fields``."""
+    n = len(next(iter(fields.values())))
+    return Chunk.from_columns(entity, [], archetype.columns(**fields).partition([n]))
+
+
 def _static(entity: str, archetype, draw_order: float, **fields) -> list[Chunk]:
     """One static row of ``archetype`` with every instance in ``fields`` (lists of equal length),
     and its draw order (a component of its own row)."""
@@ -283,16 +289,15 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         send(f"{PEDS}/{j}/estimate", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
         centers = np.stack([tr["x"], tr["y"]], axis=1)
         n = len(t)
-        body = rr.Boxes2D.columns(
-            centers=centers,
-            half_sizes=np.full((n, 2), half_b / 2),
-            radii=np.full(n, half_b / 2),
-            colors=[PED_COLOR] * n,
-            labels=[f"P{j}"] * n,
+        # what does not change over time is one static row (Rerun applies it at every time)
+        out.append(
+            _static_row(
+                f"{PED_WORLD}/{j}/true", rr.Boxes2D, half_sizes=[[half_b / 2] * 2], radii=[half_b / 2], colors=[PED_COLOR], labels=[f"P{j}"]
+            )
         )
-        send(f"{PED_WORLD}/{j}/true", t, body)
-        positions = np.stack([est["x"], est["y"]], axis=1)
-        send(f"{PED_WORLD}/{j}/estimate", t, rr.Points2D.columns(positions=positions, radii=np.full(n, 0.12), colors=[(0, 0, 0)] * n))
+        send(f"{PED_WORLD}/{j}/true", t, rr.Boxes2D.columns(centers=centers))
+        out.append(_static_row(f"{PED_WORLD}/{j}/estimate", rr.Points2D, radii=[0.12], colors=[(0, 0, 0)]))
+        send(f"{PED_WORLD}/{j}/estimate", t, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
         boxes = np.concatenate(ped.boxes) if ped.boxes else np.zeros((0, 4))
         columns = rr.Boxes2D.columns(
             centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
@@ -310,16 +315,17 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         c = np.repeat(np.stack([xs, np.full(n, cfg.road.lane_center_y)], axis=1), 2, axis=0)
         h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
         color = av_color(av_id)
-        faint = (*color, 90)
-        boxes = rr.Boxes2D.columns(
-            centers=c, half_sizes=h, colors=[(*color, 255), faint] * n, labels=[f"AV {av_id}", ""] * n, radii=[0.12, 0.04] * n
+        out.append(
+            _static_row(
+                f"{AV_BOX}/{av_id}", rr.Boxes2D, colors=[(*color, 255), (*color, 90)], labels=[f"AV {av_id}", ""], radii=[0.12, 0.04]
+            )
         )
-        send(f"{AV_BOX}/{av_id}", ta, boxes.partition(np.full(n, 2)))
+        send(f"{AV_BOX}/{av_id}", ta, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
         if track.plan_x:
             px = np.concatenate(track.plan_x)
             plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
-            points = rr.Points2D.columns(positions=plan, radii=np.full(len(px), 0.25), colors=[color] * len(px))
-            send(f"{AV_BOX}/{av_id}/plan", ta, points.partition([len(x) for x in track.plan_x]))
+            out.append(_static_row(f"{AV_BOX}/{av_id}/plan", rr.Points2D, radii=[0.25], colors=[color]))
+            send(f"{AV_BOX}/{av_id}/plan", ta, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
         fields = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
         arrival = np.full(n, np.nan if track.arrival_t is None else track.arrival_t)
         send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields, spawn_t=np.full(n, track.spawn_t), arrival_t=arrival))
@@ -473,6 +479,8 @@ def read_geometry(path: Path) -> Geometry:
     cross_rgb = (CROSS_COLOR[0] << 24) | (CROSS_COLOR[1] << 16) | (CROSS_COLOR[2] << 8)
     for ch in RrdReader(Path(path)).store().stream().to_chunks():
         parts = ch.entity_path.lstrip("/").split("/")
+        if ch.is_static:  # colours and sizes
+            continue
         if len(parts) == 4 and parts[:2] == ["world", "avs"] and parts[3] == "plan":
             batch = ch.to_record_batch()
             t = _column(batch, TIMELINE)

@@ -89,15 +89,15 @@ def test_recording_schema_rows_and_verify(cfg, tmp_path, fig7):
     n = len(log.peds[0].t)
     for entity in ("true", "estimate"):
         assert rows[f"{record.PEDS}/0/{entity}"] == n, entity
-    for entity in ("true", "estimate", "prediction"):
-        assert rows[f"{record.PED_WORLD}/0/{entity}"] == n, entity
+    for entity, style in (("true", 1), ("estimate", 1), ("prediction", 0)):
+        assert rows[f"{record.PED_WORLD}/0/{entity}"] == n + style, entity  # + the static style row
     assert rows[f"{record.PEDS}/0/info"] == 1
     for scene in ("ground", "lines", "crosswalk", "decision_zone", "labels"):
         assert rows[f"{record.SCENE}/{scene}"] == 2  # the instances, and their draw order
     assert rows[record.EPISODE] == 1
     for av, tr in log.avs.items():
         assert rows[f"{record.AVS}/{av}"] == len(tr.t)
-        assert rows[f"{record.AV_BOX}/{av}"] == len(tr.t) == rows[f"{record.AV_BOX}/{av}/plan"]
+        assert rows[f"{record.AV_BOX}/{av}"] == len(tr.t) + 1 == rows[f"{record.AV_BOX}/{av}/plan"]  # + the static style row
         for plot in ("speed", "accel", "solve_time_ms"):
             assert rows[f"{record.PLOTS}/{plot}/{av}"] == len(tr.t) + 1  # the series, and its colour and name
     kinds = {e.kind for e in log.events}
