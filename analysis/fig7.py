@@ -38,8 +38,9 @@ class Fig7:
     rectangles: int  # predicted rectangles drawn
 
 
-def default_times(rec: Recording, av: int, ped_x: float) -> list[float]:
-    """When the AV starts slowing (a < SLOW_ACCEL), starts accelerating after that, and passes x = ped_x."""
+def default_times(rec: Recording, av: int, ped_x: float, half_length: float) -> list[float]:
+    """When the AV starts slowing (a < SLOW_ACCEL), starts accelerating after that, and passes x = ped_x
+    (its rear, ``half_length`` behind its centre, beyond it)."""
     steps = rec.avs[rec.avs["av"] == av].sort_values("t")
     t, a, x = steps["t"].to_numpy(), steps["a"].to_numpy(), steps["x"].to_numpy()
     out = []
@@ -49,7 +50,7 @@ def default_times(rec: Recording, av: int, ped_x: float) -> list[float]:
         acc = t[(t > slow[0]) & (a > 0.1)]
         if len(acc):
             out.append(float(acc[0]))
-    passed = t[x + 2.25 < ped_x]
+    passed = t[x + half_length < ped_x]
     if len(passed):
         out.append(float(passed[0]))
     return out or [float(t[len(t) // 2])]
@@ -67,7 +68,7 @@ def draw(path: Path, times: list[float] | None = None) -> Fig7:
     pt, px, py = track["t"].to_numpy(), track["x"].to_numpy(), track["y"].to_numpy()
     end = float(pt[-1])
     ped_x = float(px[np.argmin(np.abs(pt - row["walk_start"]))]) if row["crossed"] else 0.0
-    times = times if times is not None else default_times(rec, av, ped_x)
+    times = times if times is not None else default_times(rec, av, ped_x, cfg.vehicle.length / 2)
     bad = [t for t in times if not 0 <= t <= end]
     if bad:
         raise InputError(f"--times {bad[0]:g}: outside the episode (0 to {end:g} s)")

@@ -19,7 +19,7 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from urllib.parse import quote
 
@@ -38,6 +38,7 @@ class Focus:
     at: float
     window: tuple[float, float]
     end: float  # the episode's last logged time
+    config: Config  # the recording's configuration (framing of the scene)
 
 
 def focus(rec: Recording) -> Focus:
@@ -49,7 +50,7 @@ def focus(rec: Recording) -> Focus:
     end = float(rec.pedestrian["t"].max())
     at = float(row.get("origin", 0.0))
     start, stop = float(row.get("t_start", at)), float(row.get("t_end", at))
-    return Focus(at, (min(start, at), max(stop, at)), end)
+    return Focus(at, (min(start, at), max(stop, at)), end, cfg)
 
 
 def _scene_view(cfg: Config, origin: str, name: str) -> rrb.Spatial2DView:
@@ -99,7 +100,9 @@ def compare_recording(files: list[Path], out: Path) -> Path:
 
     chunks = []
     for path in files:
-        controller = read(path).meta["controller"]
+        controller = Path(path).parent.name  # the run-folder layout: recordings/<controller>/ped-<index>.rrd
+        if controller not in COMPARE_STYLE:
+            raise InputError(f"{path}: not in a recordings/<bmpc|baseline>/ folder of a run")
         label, shade = COMPARE_STYLE[controller]
         for ch in RrdReader(path).store().stream().to_chunks():
             entity = ch.entity_path.lstrip("/")
@@ -134,13 +137,12 @@ def select(run_dir: Path, episode: int, controller: str, compare: bool = False) 
 
 def opening(files: list[Path], at: float | None) -> Focus:
     """Where to open ``files`` (the first one's focus); ``at`` overrides the cursor and must lie in the episode."""
-    rec = read(files[0])
-    f = focus(rec)
+    f = focus(read(files[0]))
     if at is None:
         return f
     if not 0.0 <= at <= f.end:
         raise InputError(f"--at {at:g}: outside the episode (0 to {f.end:g} s)")
-    return Focus(at, f.window, f.end)
+    return replace(f, at=at)
 
 
 def check_port(port: int) -> None:
@@ -167,10 +169,9 @@ def web_url(web_port: int, grpc_port: int, at: float | None = None) -> str:
 @contextlib.contextmanager
 def _viewer_files(files: list[Path], where: Focus, compare: bool) -> Iterator[tuple[list[Path], Path]]:
     """The recordings to open (with ``compare``, the merged one) and the blueprint file."""
-    cfg = from_dict(json.loads(read(files[0]).meta["config"]))
     with tempfile.TemporaryDirectory(prefix="bmpc-view-") as folder:
         path = Path(folder) / "bmpc.rbl"
-        blueprint(cfg, where.window, compare).save(APP_ID, str(path))
+        blueprint(where.config, where.window, compare).save(APP_ID, str(path))
         if compare:
             files = [compare_recording(files, Path(folder) / "compare.rrd")]
         yield files, path

@@ -180,9 +180,7 @@ def _static_row(entity: str, archetype, **fields) -> Chunk:
 def _static(entity: str, archetype, draw_order: float, **fields) -> list[Chunk]:
     """One static row of ``archetype`` with every instance in ``fields`` (lists of equal length),
     and its draw order (a component of its own row)."""
-    n = len(next(iter(fields.values())))
-    rows = archetype.columns(**fields).partition([n])
-    return [Chunk.from_columns(entity, [], rows), Chunk.from_columns(entity, [], archetype.columns(draw_order=[draw_order]))]
+    return [_static_row(entity, archetype, **fields), Chunk.from_columns(entity, [], archetype.columns(draw_order=[draw_order]))]
 
 
 def _scene(cfg: Config, frames: list[Frame]) -> list[Chunk]:

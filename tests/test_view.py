@@ -23,12 +23,16 @@ def run(tmp_path_factory, cfg, model):
     return folder
 
 
-def test_the_viewer_opens_on_the_interaction(run):
+def test_the_viewer_opens_on_the_interaction(run, cfg, tmp_path):
     rec = record.read(recording_path(run, "bmpc", EPISODE[1]))
     f = focus(rec)
     walk = float(rec.peds.loc[0, "walk_start"])
     assert f.at == walk and f.window[0] <= walk <= f.window[1] < f.end
-    assert blueprint(None, f.window) is not None and blueprint(None, f.window, compare=True) is not None
+    assert f.config.view == cfg.view
+    for compare in (False, True):  # both layouts serialize as blueprint files the viewer loads
+        out = tmp_path / f"bp-{compare}.rbl"
+        blueprint(f.config, f.window, compare).save("bmpc", str(out))
+        assert out.stat().st_size > 500
 
 
 def test_compare_merges_both_controllers(run, tmp_path):
