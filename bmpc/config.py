@@ -63,6 +63,11 @@ class Road:
         return self.near_curb_y + self.n_lanes * self.lane_width
 
     @property
+    def crosswalk_x(self) -> tuple[float, float]:
+        """(x_min, x_max) of the crosswalk, centred at x = 0 [m]."""
+        return (-self.crosswalk_width / 2, self.crosswalk_width / 2)
+
+    @property
     def lane_y(self) -> tuple[float, float]:
         """(y_min, y_max) of the AV lane [m]."""
         return (self.lane_center_y - self.lane_width / 2, self.lane_center_y + self.lane_width / 2)
@@ -119,6 +124,14 @@ class MPC:
         ("daqp", "clarabel"),
         "side-fixed QP backend: 'daqp' (dual active set, states eliminated) or 'clarabel' (interior point, the reference)",
     )
+    crosswalk_right_of_way: bool = _switch(
+        False,
+        "beyond the paper: a window whose rectangles touch the crosswalk in the AV's band may only be yielded to, never passed",
+    )
+    crosswalk_clearance: float = _f(
+        1.0, 0, 5, "with crosswalk_right_of_way: protected rectangles on the crosswalk grow by this much each way [m]"
+    )
+    pass_margin_s: float = _f(0.0, 0, 10, "beyond the paper: a pass clears a window's rectangles this long before it starts [s]")
     max_side_combinations: int = _f(16, 1, 1024, "side-fixed: windows are merged until at most this many combinations [-]")
     mi_gap: float = _f(1e-4, 0, 1, "mixed-integer: SCIP limits/gap [-]")
     mi_node_limit: int = _f(1000, 1, 10**9, "mixed-integer: SCIP limits/nodes (bounds its time, not the clock) [-]")

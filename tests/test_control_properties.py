@@ -9,9 +9,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from bmpc.config import Config
+from bmpc.config import Config, load_config
 from bmpc.control import BMPC, BaselineFSM, EgoState
-from bmpc.control.collision import side_bounds, windows
+from bmpc.control.collision import side_bounds, windows, with_clearance, yield_only
 from bmpc.control.handbuilt import HandBuiltQP
 from bmpc.control.types import STATUSES
 from tests.control_scenarios import crossing_rect
@@ -117,3 +117,70 @@ def test_negative_speed(controller):
     with pytest.raises(ValueError, match=r"ego\.v"):
         controller.plan(EgoState(30.0, -0.01, 0.0))
     assert controller.plan(EgoState(30.0, -1e-7, 0.0)).v[0] == 0.0
+
+
+# -- the safety options beyond the paper -------------------------------------------------------
+
+CFG_ROW = load_config(None, {"mpc.crosswalk_right_of_way": True})
+CTRL_ROW = BMPC(CFG_ROW)
+CFG_MARGIN = load_config(None, {"mpc.pass_margin_s": 1.0})
+CTRL_MARGIN = BMPC(CFG_MARGIN)
+REACH = CFG.vehicle.length / 2 + CFG.vehicle.dx_uncertainty
+on_crosswalk = st.builds(
+    lambda x, y, vy, half: crossing_rect(CFG, x, y, vy, half),
+    st.floats(-2.5, 2.5),
+    st.floats(-6, -1),
+    st.floats(0, 2),
+    st.floats(0.2, 1.0),
+)
+
+
+@SETTINGS
+@given(ego=egos, obs=st.lists(st.one_of(on_crosswalk, rects), min_size=1, max_size=2))
+def test_right_of_way_never_passes_in_front_of_a_pedestrian_on_the_crosswalk(ego, obs):
+    """With mpc.crosswalk_right_of_way, every active row of a rectangle on the crosswalk (grown by
+    the clearance) has the AV behind it: no plan passes in front; with nothing feasible it brakes."""
+    plan = CTRL_ROW.plan(ego, obs)
+    if plan.status == "fallback":
+        assert plan.accel <= max(ego.a, 0.0) + 1e-9 and "pass" not in plan.sides
+        return
+    check_plan(CFG_ROW, ego, plan, with_clearance(CFG_ROW, obs, [True] * len(obs)))
+    grown = with_clearance(CFG_ROW, obs, [True] * len(obs))
+    for w in windows(CFG_ROW, grown):
+        if yield_only(CFG_ROW, grown, w, [True] * len(obs)):
+            for i, rows in w.parts:
+                assert (plan.x[rows + 1] - REACH >= grown[i][rows, 1] - 1e-5).all()
+                assert plan.sides[i] == "yield"
+
+
+@SETTINGS
+@given(ego=egos, obs=st.lists(rects, min_size=1, max_size=2))
+def test_a_pass_clears_the_rectangle_by_the_margin(ego, obs):
+    """With mpc.pass_margin_s, a window that is passed is clear from that long before it starts."""
+    plan = CTRL_MARGIN.plan(ego, obs)
+    if plan.status == "fallback":
+        return
+    m = round(CFG_MARGIN.mpc.pass_margin_s / CFG_MARGIN.dt)
+    for w in windows(CFG_MARGIN, obs):
+        ((i, rows),) = w.parts
+        if plan.x[rows[0] + 1] + REACH <= obs[i][rows[0], 0] + 1e-5:  # this window is passed
+            early = np.arange(max(rows[0] - m, 0), rows[0])
+            assert (plan.x[early + 1] + REACH <= obs[i][early, 0] + 1e-5).all()
+
+
+def test_on_course_flags_limit_the_options_to_the_present_course():
+    """A crossing mode at a gap the AV itself opens (not on course) may still be passed, and without a margin."""
+    ego = EgoState(25.0, 15.0, 0.0)
+    rect = crossing_rect(CFG, 0.0, -6.5, 1.2, 0.3)
+    assert CTRL.plan(ego, [rect]).sides == ("pass",)
+    assert CTRL_ROW.plan(ego, [rect]).sides == ("yield",)
+    assert CTRL_ROW.plan(ego, [rect], on_course=[False]).sides == ("pass",)
+    wide = BMPC(load_config(None, {"mpc.pass_margin_s": 1.5}))
+    assert wide.plan(ego, [rect]).sides == ("yield",)
+    assert wide.plan(ego, [rect], on_course=[False]).sides == ("pass",)
+    with pytest.raises(ValueError, match="one flag per obstacle"):
+        CTRL_ROW.plan(ego, [rect], on_course=[True, False])
+    mi = BMPC(CFG_ROW, mode="mixed-integer")
+    for flags in ([True], [False]):
+        a, b = CTRL_ROW.plan(ego, [rect], on_course=flags), mi.plan(ego, [rect], on_course=flags)
+        assert a.sides == b.sides and abs(a.cost - b.cost) <= 1e-3 * max(1.0, abs(a.cost))

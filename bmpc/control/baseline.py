@@ -48,6 +48,7 @@ class BaselineFSM:
         obstacles: Sequence[np.ndarray] = (),
         leader: np.ndarray | None = None,
         pedestrians: Sequence[Sequence[float]] = (),
+        on_course: Sequence[bool] | None = None,  # B-MPC only
     ) -> Plan:
         t0 = time.perf_counter()
         cfg = self.config

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from bmpc.config import Config
-from bmpc.control.collision import Window, merge, reachable, side_bounds, windows
+from bmpc.control.collision import Window, merge, reachable, side_bounds, windows, with_clearance, yield_only
 from bmpc.control.qp import DaqpQP, FastQP, Model, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, no_reverse, rollout, validate
 
@@ -101,9 +101,17 @@ class BMPC:
         obstacles: Sequence[np.ndarray] = (),
         leader: np.ndarray | None = None,
         pedestrians: Sequence[Sequence[float]] = (),
+        on_course: Sequence[bool] | None = None,
     ) -> Plan:
+        """``on_course``: per obstacle, is it the pedestrian's present course (``Mode.on_course``)?
+        The options beyond the paper (``mpc.crosswalk_right_of_way``, ``mpc.pass_margin_s``) apply to
+        those only (``bmpc.control.collision``). None: every obstacle."""
         t0 = time.perf_counter()
         ego, obs, lead, _ = validate(self.config, ego, obstacles, leader, pedestrians)
+        row = tuple(on_course) if on_course is not None else (True,) * len(obs)
+        if len(row) != len(obs):
+            raise ValueError(f"on_course must have one flag per obstacle ({len(obs)}), got {len(row)}")
+        obs = with_clearance(self.config, obs, row)
         wins = windows(self.config, obs)
         n_windows = len(wins)
         if self.mode == "side-fixed":
@@ -113,11 +121,11 @@ class BMPC:
         iterations = qps = 0
         for hard in (False, True):
             if self.mode == "side-fixed":
-                best, sides, it, nq = self._side_fixed(ego, obs, wins, lead_lo, hard)
+                best, sides, it, nq = self._side_fixed(ego, obs, wins, lead_lo, hard, row)
             else:
                 from bmpc.control.mixed_integer import solve_mixed_integer
 
-                best, sides, it, nq = solve_mixed_integer(self, ego, obs, lead_lo, hard)
+                best, sides, it, nq = solve_mixed_integer(self, ego, obs, lead_lo, hard, row)
             iterations += it
             qps += nq
             if isinstance(best, str):  # a solver fault: brake, and say why
@@ -130,23 +138,28 @@ class BMPC:
         """The windows side-fixed mode assigns sides to (merged, see ``collision.merge``)."""
         return merge(self.config, obs, windows(self.config, obs), self.config.mpc.max_side_combinations)
 
-    def side_candidates(self, ego, obs, wins: list[Window], lead_lo, hard: bool) -> list[tuple[tuple[str, ...], QPInput]]:
-        """Every side combination that is not provably infeasible, with its QP (no window: one QP)."""
+    def side_candidates(
+        self, ego, obs, wins: list[Window], lead_lo, hard: bool, on_course: Sequence[bool] | None = None
+    ) -> list[tuple[tuple[str, ...], QPInput]]:
+        """Every side combination that is not provably infeasible, with its QP (no window: one QP).
+        With ``mpc.crosswalk_right_of_way`` a window on the crosswalk offers "yield" only."""
         cfg, big = self.config, self.config.mpc.inactive_bound
         far, near = reachable(cfg, ego.x, ego.v, hard) if wins else (None, None)
+        row = on_course if on_course is not None else (True,) * len(obs)
+        choices = [("yield",) if yield_only(cfg, obs, w, row) else ("yield", "pass") for w in wins]
         out = []
-        for sides in itertools.product(("yield", "pass"), repeat=len(wins)):
-            lo, hi = side_bounds(cfg, obs, wins, sides, big)
+        for sides in itertools.product(*choices):
+            lo, hi = side_bounds(cfg, obs, wins, sides, big, row)
             if wins and ((lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any()):
                 continue  # provably infeasible: no plan within the limits reaches these bounds
             out.append((sides, self.qp_input(ego, lo, hi, lead_lo, hard)))
         return out
 
-    def _side_fixed(self, ego, obs, wins: list[Window], lead_lo, hard: bool):
+    def _side_fixed(self, ego, obs, wins: list[Window], lead_lo, hard: bool, on_course: Sequence[bool]):
         best: QPResult | None = None
         best_sides: tuple[str, ...] = ()
         iterations = qps = 0
-        for sides, qp in self.side_candidates(ego, obs, wins, lead_lo, hard):
+        for sides, qp in self.side_candidates(ego, obs, wins, lead_lo, hard, on_course):
             res = self.solve_qp(qp)
             iterations += res.iterations
             qps += 1

@@ -9,6 +9,23 @@ maximal run of consecutive active rows; each window gets one side:
 
 (dx_v, dy_v: the AV's own position uncertainty, the set V of Fig. 4.)
 
+Two options beyond the paper (off by default, so the defaults are its formulation):
+
+- ``mpc.crosswalk_right_of_way``: a window with a rectangle that touches the crosswalk
+  (``road.crosswalk_x``) at an active row (the pedestrian is on the crosswalk in the AV's band, or a
+  retained mode predicts them there within the horizon) may only be yielded to (``yield_only``).
+  A pedestrian waiting on the sidewalk has no active rows, so passing them stays allowed. Those
+  rectangles also grow by ``mpc.crosswalk_clearance`` (1 m) each way first (``with_clearance``),
+  so the AV keeps that room beside and behind a pedestrian on the crosswalk too;
+- ``mpc.pass_margin_s``: "pass" holds from that long before the window's first row
+  (``pass_rows``, against the rectangles of those rows): the AV clears the pedestrian's predicted
+  x-range at least that long before they are predicted in its band.
+
+Both apply to the obstacles of the pedestrian's present course only (``Mode.on_course``: keep, or
+crossing into the gap open now), not to a crossing at a gap an AV has yet to open by passing them:
+that mode *assumes* the AV passes first, starting the moment its rear passes the pedestrian, so
+yielding to it waits for a gap only passing opens, and no pass can clear it by a margin.
+
 With every predicted mode an obstacle (risk budget 0), windows multiply: one per cross mode.
 Side-fixed mode solves one QP per combination of sides, so ``merge`` first joins windows that must
 share a side (both active at a common row with x-ranges so close that "pass one, yield to the other"
@@ -23,6 +40,7 @@ mode has no such limit).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +85,42 @@ def windows(cfg: Config, obstacles: list[np.ndarray]) -> list[Window]:
     return out
 
 
+def yield_only(cfg: Config, obstacles: list[np.ndarray], win: Window, protected: Sequence[bool]) -> bool:
+    """With ``mpc.crosswalk_right_of_way``: must this window be yielded to? (A rectangle of a
+    ``protected`` obstacle overlaps the crosswalk's x-range at an active row.) False with the option off."""
+    if not cfg.mpc.crosswalk_right_of_way:
+        return False
+    lo, hi = cfg.road.crosswalk_x
+    return any(protected[i] and bool(((obstacles[i][rows, 1] >= lo) & (obstacles[i][rows, 0] <= hi)).any()) for i, rows in win.parts)
+
+
+def with_clearance(cfg: Config, obstacles: list[np.ndarray], protected: Sequence[bool]) -> list[np.ndarray]:
+    """With ``mpc.crosswalk_right_of_way``: the rows of the ``protected`` obstacles where the
+    rectangle is on the crosswalk (its x-range touches the crosswalk's, its centre is on the road),
+    grown by ``mpc.crosswalk_clearance`` each way: the AV keeps that much room to a pedestrian on
+    the crosswalk, behind and beside them as well as in front. A pedestrian still on the sidewalk
+    is not grown (passing them stays allowed)."""
+    if not cfg.mpc.crosswalk_right_of_way or cfg.mpc.crosswalk_clearance == 0:
+        return obstacles
+    road, c = cfg.road, cfg.mpc.crosswalk_clearance
+    lo, hi = road.crosswalk_x
+    grow = np.array([-c, c, -c, c])
+    out = []
+    for r, p in zip(obstacles, protected, strict=True):
+        centre_y = (r[:, 2] + r[:, 3]) / 2
+        on = (r[:, 1] >= lo) & (r[:, 0] <= hi) & (centre_y >= road.near_curb_y) & (centre_y <= road.far_curb_y)
+        out.append(r + np.where(on[:, None], grow, 0.0) if p and on.any() else r)
+    return out
+
+
+def pass_rows(cfg: Config, rows: np.ndarray) -> np.ndarray:
+    """The rows a "pass" constrains: the window's rows and ``mpc.pass_margin_s`` before them."""
+    m = round(cfg.mpc.pass_margin_s / cfg.dt)
+    if m == 0 or len(rows) == 0:
+        return rows
+    return np.arange(max(int(rows[0]) - m, 0), int(rows[-1]) + 1)
+
+
 def _join(a: Window, b: Window) -> Window:
     return Window(a.parts + b.parts)
 
@@ -108,9 +162,15 @@ def merge(cfg: Config, obstacles: list[np.ndarray], wins: list[Window], max_comb
 
 
 def side_bounds(
-    cfg: Config, obstacles: list[np.ndarray], wins: list[Window], sides: tuple[str, ...], big: float
+    cfg: Config,
+    obstacles: list[np.ndarray],
+    wins: list[Window],
+    sides: tuple[str, ...],
+    big: float,
+    on_course: Sequence[bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds on x_{k+1}, k = 0..N-1, for one side per window."""
+    """Lower and upper bounds on x_{k+1}, k = 0..N-1, for one side per window (``mpc.pass_margin_s``
+    on the passes of ``on_course`` obstacles; None: every obstacle)."""
     n = cfg.horizon_steps
     reach = cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty
     lo, hi = np.full(n, -big), np.full(n, big)
@@ -120,6 +180,8 @@ def side_bounds(
             if side == "yield":
                 lo[rows] = np.maximum(lo[rows], rect[rows, 1] + reach)
             else:
+                if on_course is None or on_course[i]:
+                    rows = pass_rows(cfg, rows)
                 hi[rows] = np.minimum(hi[rows], rect[rows, 0] - reach)
     return lo, hi
 

@@ -5,6 +5,10 @@ b = 1 means "yield" at that row (x_{k+1} - L/2 - dx_v >= x_max,k), b = 0 "pass"
 side-fixed mode (its position-bound parameters set inactive). SCIP runs with ``limits/gap`` and a
 node limit from config (no wall-clock limit, so results do not depend on the machine) and with its
 console output hidden.
+
+The options beyond the paper hold here too: with ``mpc.crosswalk_right_of_way`` the binaries of a
+window on the crosswalk (``collision.yield_only``) are fixed to 1; with ``mpc.pass_margin_s`` the
+rows before a window (``collision.pass_rows``) take the pass bound when its first row passes.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from bmpc.control.collision import active_rows, windows
+from bmpc.control.collision import active_rows, pass_rows, windows, yield_only
 from bmpc.control.qp import QPResult
 
 BIG_M = 1000.0  # [m] far more than any distance within one horizon
@@ -37,13 +41,15 @@ def _quiet():
             os.close(fd)
 
 
-def solve_mixed_integer(ctrl, ego, obs: list[np.ndarray], lead_lo: np.ndarray, hard: bool):
+def solve_mixed_integer(ctrl, ego, obs: list[np.ndarray], lead_lo: np.ndarray, hard: bool, on_course=None):
     """Solve the MIQP; returns (QPResult or None, sides per active window, iterations, 1)."""
     cfg, m = ctrl.config, ctrl.model
     big, n = cfg.mpc.inactive_bound, cfg.horizon_steps
     reach = cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty
     extra, binaries = [], []
-    for rect in obs:
+    wins = windows(cfg, obs)
+    flags = on_course if on_course is not None else (True,) * len(obs)
+    for i, rect in enumerate(obs):
         rows = np.nonzero(active_rows(cfg, rect))[0]
         if len(rows) == 0:
             binaries.append(None)
@@ -51,6 +57,16 @@ def solve_mixed_integer(ctrl, ego, obs: list[np.ndarray], lead_lo: np.ndarray, h
         b = cp.Variable(len(rows), boolean=True)
         xs = m.x[rows + 1]
         extra += [xs >= rect[rows, 1] + reach - BIG_M * (1 - b), xs <= rect[rows, 0] - reach + BIG_M * b]
+        for w in wins:
+            ((j, w_rows),) = w.parts  # unmerged: one obstacle each
+            if j != i:
+                continue
+            idx = np.searchsorted(rows, w_rows)
+            if yield_only(cfg, obs, w, flags):
+                extra.append(b[idx] == 1)
+            before = np.setdiff1d(pass_rows(cfg, w_rows), w_rows) if on_course is None or on_course[i] else w_rows[:0]
+            if len(before):
+                extra.append(m.x[before + 1] <= rect[before, 0] - reach + BIG_M * b[idx[0]])
         binaries.append(b)
     qp = ctrl.qp_input(ego, np.full(n, -big), np.full(n, big), lead_lo, hard)
     m.set(qp)

@@ -58,6 +58,7 @@ class Controller(Protocol):
         obstacles: Sequence[np.ndarray] = (),
         leader: np.ndarray | None = None,
         pedestrians: Sequence[Sequence[float]] = (),
+        on_course: Sequence[bool] | None = None,
     ) -> Plan: ...
 
 

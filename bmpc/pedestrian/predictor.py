@@ -129,6 +129,12 @@ class Mode:
     cov: np.ndarray  # (N, 2, 2) [m^2]
     rects: np.ndarray  # (N, 4) x_min, x_max, y_min, y_max [m]
 
+    @property
+    def on_course(self) -> bool:
+        """The pedestrian's present course (keep, or crossing into the gap open now), not a crossing
+        at a gap some AV has yet to open by passing them (``mpc.crosswalk_right_of_way`` protects these)."""
+        return not self.name.startswith("cross-gap")
+
 
 @dataclass(frozen=True)
 class Prediction:
