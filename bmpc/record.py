@@ -12,8 +12,8 @@ pedestrian of the episode, 0 the first; ``<id>``: an AV):
 | path | kind | content |
 |---|---|---|
 | ``episode`` | static AnyValues | schema_version, seed, index, controller, config_hash, config (JSON), pedestrians, n_avs, ... |
-| ``pedestrians/<j>/info`` | static AnyValues | intent, speed, side, direction, arrival_t, accepted_gap, walk_start, exit_t |
-| ``world/scene/{road,lane,crosswalk,decision_zone}`` | static Boxes2D | the map, for the viewer |
+| ``pedestrians/<j>/info`` | static AnyValues | intent, speed, side, direction, arrival_t, accepted_gap, walk_start, exit_t, observed_t |
+| ``world/scene/{ground,crosswalk,lines,decision_zone,labels,occluder}`` | static | the map (and a scenario's parked vehicle) |
 | ``world/pedestrians/<j>/true`` | Boxes2D | the true body |
 | ``world/pedestrians/<j>/estimate`` | Points2D | the filtered position |
 | ``world/pedestrians/<j>/prediction`` | Boxes2D | retained predicted rectangles, every 0.5 s of the horizon |
@@ -105,7 +105,7 @@ class Event:
 class PedTrack:
     """One pedestrian's logged steps (world frame) and facts."""
 
-    info: dict  # intent, speed, side, direction, arrival_t, accepted_gap, walk_start, exit_t
+    info: dict  # intent, speed, side, direction, arrival_t, accepted_gap, walk_start, exit_t, observed_t
     t: list[float] = field(default_factory=list)
     truth: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state")})
     estimate: dict[str, list] = field(default_factory=lambda: {k: [] for k in ("x", "y", "vx", "vy", "state", "p_cross", "gap_p")})
@@ -135,7 +135,7 @@ SCHEMA_VERSION = 2  # 1: one pedestrian under pedestrian/ (no version recorded);
 PED_WORLD = "world/pedestrians"  # /<j>/{true,estimate,prediction}
 AV_BOX = "world/avs"
 PEDS = "pedestrians"  # /<j>/{info,true,estimate}
-PED_INFO = ("intent", "speed", "side", "direction", "arrival_t", "accepted_gap", "walk_start", "exit_t")
+PED_INFO = ("intent", "speed", "side", "direction", "arrival_t", "accepted_gap", "walk_start", "exit_t", "observed_t")
 AVS = "avs"
 PLOTS = "plots"
 EVENTS = "events"
@@ -276,6 +276,10 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     values["schema_version"] = [SCHEMA_VERSION]
     out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[json.dumps(to_dict(cfg), sort_keys=True)])))
     out += _scene(cfg, [Frame.of(cfg, p.info["side"], p.info["direction"]) for p in log.peds.values()])
+    occluder = json.loads(meta.get("occluder", "[]"))
+    if occluder:  # a scenario's parked vehicle (bmpc scenarios)
+        c, h = _box(*occluder)
+        out += _static(f"{SCENE}/occluder", rr.Boxes2D, -5.0, centers=[c], half_sizes=[h], colors=[(70, 70, 90)], labels=["parked vehicle"])
     half_b = cfg.pedestrian.body_size / 2
     for j, ped in log.peds.items():
         t = np.asarray(ped.t)

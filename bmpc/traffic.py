@@ -94,3 +94,16 @@ class TrafficStream:
         gap, self._next_speed = self._draw()
         self._next_time = t + gap
         return spawn
+
+
+class FixedTraffic:
+    """A scenario's AVs: on the road at t = 0 (front-most first), no further spawns."""
+
+    def __init__(self, spawns: list[Spawn]) -> None:
+        self._spawns = list(spawns)
+
+    def initial(self) -> list[Spawn]:
+        return list(self._spawns)
+
+    def poll(self, t: float, last: tuple[float, float] | None) -> Spawn | None:
+        return None

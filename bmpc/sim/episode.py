@@ -9,7 +9,7 @@ from bmpc.config import Config
 from bmpc.control import BMPC
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.record import EpisodeLog
-from bmpc.sim.world import CONTROLLERS, Probe, Walker, World
+from bmpc.sim.world import CONTROLLERS, Probe, Traffic, Walker, World
 
 __all__ = ["CONTROLLERS", "Probe", "World", "run_episode"]
 
@@ -23,11 +23,12 @@ def run_episode(
     bmpc: BMPC | None = None,
     probe: Probe | None = None,
     walkers: list[Walker] | None = None,
+    traffic: Traffic | None = None,
 ) -> EpisodeLog:
     """Simulate episode ``index`` of run ``seed`` with ``controller`` ("bmpc" or "baseline");
-    ``walkers`` replaces the episode's pedestrians (``bmpc.sim.world.walker``)."""
+    ``walkers`` replaces the episode's pedestrians (``bmpc.sim.world.walker``), ``traffic`` its AVs."""
     wall0 = time.perf_counter()
-    world = World(cfg, model, controller, seed, index, bmpc, probe, walkers)
+    world = World(cfg, model, controller, seed, index, bmpc, probe, walkers, traffic)
     for k in range(round(cfg.sim.time_cap / cfg.dt)):
         world.step(k)
         if world.finished:

@@ -13,7 +13,9 @@ Each step of dt:
 
 1. *observe*: every pedestrian in the scene is observed at their true position plus Gaussian noise
    (``predictor.measurement_sd``), labelled with who they are (the AVs know which observation
-   belongs to whom; nothing else of the truth reaches them);
+   belongs to whom; nothing else of the truth reaches them). A walker with a ``visible`` rule (a
+   scenario's occluder) is observed from the first step the rule lets an AV see them on (and from
+   then on: the track is kept); until then no AV knows of them;
 2. *predict*: one predictor (Kalman filter + hybrid automaton + learned gap model) per pedestrian;
 3. *plan*: every AV, front-most first, is driven by one call, ``controller.plan(ego, rectangles,
    leader, pedestrians)``, whatever the controller: the retained modes of every pedestrian
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -48,11 +51,23 @@ from bmpc.pedestrian.gap_model import GapModel
 from bmpc.pedestrian.predictor import Prediction, Predictor
 from bmpc.record import PREDICTION_STRIDE, AVTrack, EpisodeLog, Event, PedTrack
 from bmpc.seeding import pedestrian_streams, streams
-from bmpc.traffic import TrafficStream
+from bmpc.traffic import Spawn, TrafficStream
 from bmpc.vehicle import AV, arrived, footprints_overlap, overlaps_leader
 
 CONTROLLERS = ("bmpc", "baseline")
 ORIGINS = (("near", 1), ("near", -1), ("far", 1), ("far", -1))
+
+
+class Traffic(Protocol):
+    """Where AVs come from: ``bmpc.traffic.TrafficStream`` (the paper's), or a scenario's fixed AVs."""
+
+    def initial(self) -> list[Spawn]: ...
+
+    def poll(self, t: float, last: tuple[float, float] | None) -> Spawn | None: ...
+
+
+Visibility = Callable[[tuple[float, float], np.ndarray], bool]
+"""(pedestrian's world position, every AV's centre x) -> can some AV see them?"""
 
 
 class Probe(Protocol):
@@ -73,7 +88,9 @@ class Walker:
     predictor: Predictor
     measurement: np.random.Generator
     track: PedTrack
+    visible: Visibility | None = None  # None: seen from arrival
     present: bool = False
+    observed_t: float | None = None  # first step the AVs observed them
     prediction: Prediction | None = None
     exit_t: float | None = None
 
@@ -86,15 +103,17 @@ def walker(
     truth: TruePedestrian,
     measurement: np.random.Generator,
     frame_seen: bool = False,
+    visible: Visibility | None = None,
 ) -> Walker:
     """Pedestrian ``j`` (the truth, arriving at ``arrival``) with the AVs' predictor of them.
 
     The predictor infers the pedestrian's frame from the first observation (they enter at one end
     of a sidewalk, walking toward the crosswalk); ``frame_seen`` hands it the frame instead, for a
-    scripted pedestrian who appears mid-scene (where the first position cannot tell the way)."""
+    scripted pedestrian who appears mid-scene (where the first position cannot tell the way).
+    ``visible``: who can see them (default: every AV, from their arrival)."""
     fr = truth.frame
     info = {"intent": truth.traits.intent, "speed": truth.traits.speed, "side": fr.side, "direction": fr.direction, "arrival_t": arrival}
-    return Walker(j, arrival, truth, Predictor(cfg, model, fr if frame_seen else None), measurement, PedTrack(info))
+    return Walker(j, arrival, truth, Predictor(cfg, model, fr if frame_seen else None), measurement, PedTrack(info), visible)
 
 
 def place_pedestrians(cfg: Config, model: GapModel, seed: int, index: int) -> list[Walker]:
@@ -120,6 +139,7 @@ class Obstacles:
         self.rects: list[np.ndarray] = []
         self.owner: list[int] = []  # the pedestrian of each rectangle sequence
         self.is_cross: list[bool] = []
+        self.on_course: list[bool] = []  # Mode.on_course: what mpc.crosswalk_right_of_way protects
         self.pedestrians: list[tuple[float, ...]] = []
         self.retained: dict[int, tuple] = {}
         for w in walkers:
@@ -129,6 +149,7 @@ class Obstacles:
             self.rects += [m.rects for m in kept]
             self.owner += [w.id] * len(kept)
             self.is_cross += [m.name != "keep" for m in kept]
+            self.on_course += [m.on_course for m in kept]
             sign = w.predictor.frame.crossing_sign
             self.pedestrians.append((pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1], sign))
 
@@ -144,13 +165,15 @@ class World:
         bmpc: BMPC | None = None,
         probe: Probe | None = None,
         walkers: list[Walker] | None = None,
+        traffic: Traffic | None = None,
     ) -> None:
-        """``walkers``: the pedestrians (default: ``place_pedestrians``; scripted ones for scenarios)."""
+        """``walkers``: the pedestrians (default: ``place_pedestrians``; scripted ones for scenarios);
+        ``traffic``: the AVs (default: the episode's ``TrafficStream``)."""
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         self.cfg, self.kind, self.probe = cfg, controller, probe
         rng = streams(seed, index)
-        self.traffic = TrafficStream(cfg, rng.traffic)
+        self.traffic = traffic if traffic is not None else TrafficStream(cfg, rng.traffic)
         self.walkers = walkers if walkers is not None else place_pedestrians(cfg, model, seed, index)
         self._bmpc = (bmpc if bmpc is not None else BMPC(cfg)) if controller == "bmpc" else None
         self.avs: dict[int, AV] = {}  # spawn order = front-most first
@@ -194,10 +217,14 @@ class World:
         vs = np.array([av.v for av in self.avs.values()])
         walkers = self.present
         for w in walkers:
+            if w.observed_t is None and (w.visible is None or w.visible(w.truth.position, xs)):
+                w.observed_t = t
+        seen = [w for w in walkers if w.observed_t is not None]
+        for w in seen:
             self._observe_and_predict(w, t, ids, xs, vs)
-        obstacles = Obstacles(cfg, walkers)
+        obstacles = Obstacles(cfg, seen)
         for w in walkers:
-            _log_pedestrian(w, t, obstacles.retained[w.id])
+            _log_pedestrian(w, t, obstacles.retained.get(w.id, ()))
         plans = self._plan(t, obstacles)
         for w in walkers:  # move
             decision = w.truth.step(t, ids, xs, vs)
@@ -226,7 +253,7 @@ class World:
         for av_id, av in self.avs.items():
             ego = EgoState(av.x, av.v, av.a)
             leader = leader_plan.x[1:] if leader_plan is not None else None
-            plan = self.controllers[av_id].plan(ego, obstacles.rects, leader, obstacles.pedestrians)
+            plan = self.controllers[av_id].plan(ego, obstacles.rects, leader, obstacles.pedestrians, obstacles.on_course)
             if self.probe is not None:
                 self.probe.planned(ego, obstacles.rects, leader, obstacles.pedestrians, plan)
             self._walk_predictions(t, av_id, plan, obstacles)
@@ -295,6 +322,7 @@ class World:
                     "accepted_gap": nan if truth.accepted_gap is None else truth.accepted_gap,
                     "walk_start": nan if truth.walk_start is None else truth.walk_start,
                     "exit_t": nan if w.exit_t is None else w.exit_t,
+                    "observed_t": nan if w.observed_t is None else w.observed_t,
                 }
             )
             log.peds[w.id] = w.track
@@ -311,6 +339,12 @@ def _log_pedestrian(w: Walker, t: float, retained: tuple) -> None:
     for key, value in (("x", x), ("y", y), ("vx", vx), ("vy", vy), ("state", int(truth.state))):
         track.truth[key].append(value)
     est = track.estimate
+    if pred is None:  # not observed yet: no AV knows of them
+        for values in est.values():
+            values.append(float("nan") if values is not est["state"] else -1)
+        track.boxes.append(np.zeros((0, 4)))
+        track.box_cross.append(np.zeros(0, bool))
+        return
     est["x"].append(pred.position[0])
     est["y"].append(pred.position[1])
     est["vx"].append(pred.velocity[0])
