@@ -25,6 +25,10 @@ Applied identically to both controllers (also written into report.md):
   jerk (jerk_k = (a_k - a_{k-1}) / dt, the paper's "average absolute jerk").
 - *AVs* (Table III): the AVs that pass the pedestrian's position (their rear beyond the
   pedestrian's x) while the pedestrian is in the scene; ``n_avs`` counts every AV simulated.
+- *close pass*: an AV whose front passes within ``CLOSE_PASS_DISTANCE`` = 1 m of a pedestrian who
+  is on the road (their centre between the curbs) at more than ``CLOSE_PASS_SPEED`` = 3 m/s: some
+  step with footprint-to-body distance <= 1 m (contact included) at that speed. ``close_passes``
+  counts the AVs that do so to the pedestrian, over the whole episode.
 - *slow lead*: per crossing, the interacting AV's first acceleration below -0.5 m/s^2 within
   [walk start - 5 s, walk start + 1 s], minus the walk start; NaN (does not slow before) without one.
 """
@@ -39,6 +43,8 @@ from bmpc.frame import Frame
 from bmpc.record import Recording
 from bmpc.vehicle import footprint_distance
 
+CLOSE_PASS_DISTANCE = 1.0  # [m]
+CLOSE_PASS_SPEED = 3.0  # [m/s]
 SLOW_ACCEL = -0.5  # [m/s^2] "slows": acceleration below this
 SLOW_WINDOW = (-5.0, 1.0)  # [s] relative to the walk start
 
@@ -87,6 +93,7 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
         "walk_start": walk_start,
         "n_avs": int(meta["n_avs"]),
         "avs_passing": 0,
+        "close_passes": 0,
         "time_capped": bool(meta["time_capped"]),
         "collisions": int((mine_ev["kind"] == "collision").sum()) if n_events else 0,
         "fallbacks": int((ev["kind"] == "fallback").sum()) if n_events else 0,
@@ -104,6 +111,7 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
     if steps.empty:
         return row
     row["avs_passing"] = count_passing(steps, exit_t)
+    row["close_passes"] = count_close_passes(cfg, steps, py[steps["k"].to_numpy(dtype=int)])
     entered = t[in_zone]
     zone_entry = _first(entered, float(t[0]))
     if crossed:
@@ -163,6 +171,20 @@ def count_passing(steps: pd.DataFrame, exit_t: float) -> int:
         passed = g.sort_values("t")["passed"].to_numpy()
         n += bool(len(passed) and not passed[0] and passed.any())
     return n
+
+
+def close_pass_steps(cfg: Config, dist: np.ndarray, v: np.ndarray, ped_y: np.ndarray) -> np.ndarray:
+    """Mask of the AV steps that are a close pass (see the module docstring): the pedestrian on the
+    road, the AV within CLOSE_PASS_DISTANCE of them at more than CLOSE_PASS_SPEED."""
+    road = cfg.road
+    on_road = (np.asarray(ped_y) >= road.near_curb_y) & (np.asarray(ped_y) <= road.far_curb_y)
+    return on_road & (np.asarray(dist) <= CLOSE_PASS_DISTANCE) & (np.asarray(v) > CLOSE_PASS_SPEED)
+
+
+def count_close_passes(cfg: Config, steps: pd.DataFrame, ped_y: np.ndarray) -> int:
+    """AVs with at least one close-pass step; ``steps`` has ``av``, ``dist`` and ``v`` per AV step."""
+    hit = close_pass_steps(cfg, steps["dist"].to_numpy(), steps["v"].to_numpy(), ped_y)
+    return int(steps.loc[hit, "av"].nunique())
 
 
 def slow_lead(av_steps: pd.DataFrame, walk_start: float) -> float:

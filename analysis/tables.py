@@ -87,6 +87,7 @@ def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: fl
             "crossings (accepted gaps)": int(f["crossed"].sum()),
             "without crossing intent": int((~f["intent"]).sum()),
             "collisions": int(f["collisions"].sum()),
+            "close passes (within 1 m, above 3 m/s)": int(f["close_passes"].sum()),
             "fallbacks": int(e["fallbacks"].sum()),
             "AV-AV overlaps": int(e["av_overlaps"].sum()),
             "most active windows in one step": int(f["max_windows"].max()) if len(f) else 0,
