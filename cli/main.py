@@ -36,6 +36,14 @@ def _config(config: Path | None, sets: list[str] | None) -> Config:
     return load_config(config, dict(parse_override(s) for s in sets or []))
 
 
+def _controllers(name: str) -> tuple[str, ...]:
+    """The controllers of ``--controller`` (bmpc, baseline or both)."""
+    choices = {"both": ("bmpc", "baseline"), "bmpc": ("bmpc",), "baseline": ("baseline",)}
+    if name not in choices:
+        raise InputError(f"--controller: unknown controller {name!r} (choose bmpc, baseline or both)")
+    return choices[name]
+
+
 def print_table(title: str, columns: list[str], rows: list[list[object]]) -> None:
     table = Table(title=title)
     for c in columns:
@@ -248,12 +256,10 @@ def simulate_cmd(
     from bmpc.sim.runner import simulate, validate_run
 
     cfg = _config(config, set_)
-    choices = {"both": ("bmpc", "baseline"), "bmpc": ("bmpc",), "baseline": ("baseline",)}
-    if controller not in choices:
-        raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc, baseline or both)")
+    controllers = _controllers(controller)
     run_dir = out_dir if out_dir is not None else Path("runs") / datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     k = workers if workers is not None else (os.cpu_count() or 1)
-    validate_run(cfg, model, run_dir, n, choices[controller], k, resume, scheduler, seed)
+    validate_run(cfg, model, run_dir, n, controllers, k, resume, scheduler, seed)
     columns = [
         TextColumn("{task.description}"),
         BarColumn(),
@@ -277,7 +283,7 @@ def simulate_cmd(
                 run_dir,
                 n,
                 seed,
-                choices[controller],
+                controllers,
                 k,
                 scheduler,
                 resume,
@@ -475,6 +481,59 @@ def report_cmd(
     )
 
 
+@app.command("scenarios")
+def scenarios_cmd(
+    only: Annotated[
+        list[str] | None, typer.Option("--only", help="Run only this scenario (NAME, or NAME@SPEED for one test speed); repeatable.")
+    ] = None,
+    controller: Annotated[str, typer.Option(help="bmpc, baseline or both.")] = "both",
+    library: Annotated[
+        Path | None, typer.Option(help="Scenario library (TOML) [default: the built-in bmpc/scenario/library.toml].")
+    ] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the measurement noise; the same seed gives the same table.")] = 0,
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the recordings and scenarios.{csv,md}.")] = Path("runs/scenarios"),
+    model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
+    list_only: Annotated[bool, typer.Option("--list", help="List the library's scenarios and exit.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Run the scenario library (Euro NCAP-like and behaviour cases) against each controller; print the table."""
+    import time
+
+    from rich.progress import Progress
+
+    from bmpc.analysis.scenarios import display, summary, write_tables
+    from bmpc.pedestrian.gap_model import load_model
+    from bmpc.scenario.spec import LIBRARY, load_library, runs
+    from bmpc.sim.scenarios import check_out_dir, run_library
+
+    cfg = _config(config, set_)
+    controllers = _controllers(controller)
+    path = library if library is not None else LIBRARY
+    entries = load_library(cfg, path)
+    if list_only:
+        print_table(
+            str(path),
+            ["scenario", "speeds [km/h]", "pedestrians", "about"],
+            [[s.name, ", ".join(f"{v:g}" for v in s.speeds_kmh), len(s.pedestrians), s.about] for s in entries],
+        )
+        return
+    todo = runs(entries, only)
+    check_out_dir(out_dir)
+    gap_model = load_model(model)
+    t0 = time.perf_counter()
+    with Progress(console=out, transient=True) as progress:
+        bar = progress.add_task("scenario runs", total=len(todo) * len(controllers))
+        run_library(cfg, gap_model, todo, controllers, out_dir, path.read_text(), seed, lambda *_: progress.advance(bar))
+    table = write_tables(out_dir)
+    shown = display(table)[["run", "controller", "pass", "collision (impact m/s)", "min dist [m]", "PET [s]", "close passes"]]
+    print_table(f"Scenarios (every column: {out_dir}/scenarios.md)", list(shown.columns), shown.values.tolist())
+    s = summary(table)
+    print_table("Summary", ["controller", *s.columns], [[i, *r] for i, r in zip(s.index, s.values.tolist(), strict=True)])
+    n_rec = len(todo) * len(controllers)
+    out.print(f"wrote {out_dir}/scenarios.csv, scenarios.md and {n_rec} recordings in {time.perf_counter() - t0:.1f} s")
+
+
 @app.command("view")
 def view_cmd(
     run_dir: Annotated[Path, typer.Argument(help="Run folder written by bmpc simulate.")],
@@ -486,10 +545,16 @@ def view_cmd(
         float | None, typer.Option(help="Open at this time [s] instead of the walk start (or the entry into the decision zone).")
     ] = None,
     compare: Annotated[bool, typer.Option("--compare", help="Both controllers side by side on one timeline.")] = False,
+    scenario: Annotated[
+        str | None, typer.Option(help="In a folder of bmpc scenarios: open this run (NAME@SPEED, or NAME if it has one speed).")
+    ] = None,
 ) -> None:
     """Open recordings in the Rerun viewer: top-down scene beside speed, acceleration and solve time, at the interaction."""
+    from bmpc.analysis.scenarios import run_index
     from bmpc.analysis.view import select, view
 
+    if scenario is not None:
+        episode = run_index(run_dir, scenario)
     files = select(run_dir, episode, controller, compare)
     code = view(files, port if web else None, announce=lambda line: print(line, flush=True), at=at, compare=compare)
     raise typer.Exit(code)

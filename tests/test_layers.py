@@ -25,8 +25,8 @@ def test_record_and_analysis_import_nothing_from_sim():
 
 
 def test_lower_layers_import_no_higher_one():
-    """config < frame, vehicle < pedestrian, control, traffic < record < sim, analysis < cli: nothing
-    imports a layer above it."""
+    """config < frame, vehicle < pedestrian, control, traffic < scenario (specs), record < sim,
+    analysis < cli: nothing imports a layer above it."""
     upper = ("bmpc.pedestrian", "bmpc.control", "bmpc.traffic", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis")
     above = {
         "bmpc/config.py": ("bmpc.",),
@@ -34,6 +34,7 @@ def test_lower_layers_import_no_higher_one():
         "bmpc/vehicle.py": (*upper, "bmpc.frame"),
         "bmpc/pedestrian": ("bmpc.control", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "bmpc/control": ("bmpc.pedestrian", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
+        "bmpc/scenario": ("bmpc.control", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "bmpc/record.py": ("bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "bmpc/sim": ("bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "analysis": ("bmpc.sim", "bmpc.cli", "bmpc.sweep", "bmpc.bench"),
