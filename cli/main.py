@@ -534,6 +534,22 @@ def scenarios_cmd(
     out.print(f"wrote {out_dir}/scenarios.csv, scenarios.md and {n_rec} recordings in {time.perf_counter() - t0:.1f} s")
 
 
+@app.command("compare")
+def compare_cmd(
+    runs: Annotated[list[Path], typer.Argument(help="Run folders, each after bmpc report; the first is the reference.")],
+    controller: Annotated[str, typer.Option(help="bmpc or baseline.")] = "bmpc",
+    out_file: Annotated[Path, typer.Option("--out", help="Markdown file (and a .csv beside it).")] = Path("runs/compare.md"),
+) -> None:
+    """One controller across runs (e.g. the safety options against the paper's formulation): collisions, close passes, t_des, v_m."""
+    from bmpc.analysis.compare import write
+
+    if controller not in ("bmpc", "baseline"):
+        raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc or baseline)")
+    table = write(runs, out_file, controller)
+    print_table(f"{controller} across runs", list(table.columns), table.values.tolist())
+    out.print(f"wrote {out_file} and {out_file.with_suffix('.csv')}")
+
+
 @app.command("view")
 def view_cmd(
     run_dir: Annotated[Path, typer.Argument(help="Run folder written by bmpc simulate.")],

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from bmpc.analysis.definitions import (
+    close_pass_steps,
     comparison_verdict,
     interaction,
     no_collision_verdict,
@@ -20,6 +21,7 @@ from bmpc.analysis.definitions import (
     slows_before_verdict,
 )
 from bmpc.analysis.tables import claims, table3, table4
+from bmpc.config import Config
 from bmpc.record import Recording
 
 T = np.arange(11.0)
@@ -187,13 +189,29 @@ def _frame(leads: list[float], base_collision_gap: float | None) -> pd.DataFrame
         common |= {"time_capped": False, "fallbacks": 0, "av_overlaps": 0, "max_windows": 1, "max_combinations": 2}
         rows.append(
             common
-            | {"controller": "bmpc", "collisions": 0, "t_int": 6.0 + 0.1 * i, "t_des": 9.0 + 0.1 * i, "t_des_window": 11.0, "d_ped": 5.0}
+            | {
+                "controller": "bmpc",
+                "collisions": 0,
+                "close_passes": 0,
+                "t_int": 6.0 + 0.1 * i,
+                "t_des": 9.0 + 0.1 * i,
+                "t_des_window": 11.0,
+                "d_ped": 5.0,
+            }
             | {"v_m": 14.0 + 0.1 * i, "a_m": -0.2, "j_m": 0.1, "slow_lead": lead}
         )
         hit = base_collision_gap is not None and gap == base_collision_gap
         rows.append(
             common
-            | {"controller": "baseline", "collisions": int(hit), "t_int": 4.0, "t_des": 11.0, "t_des_window": 11.0, "d_ped": 8.0 + 0.1 * i}
+            | {
+                "controller": "baseline",
+                "collisions": int(hit),
+                "close_passes": int(hit),
+                "t_int": 4.0,
+                "t_des": 11.0,
+                "t_des_window": 11.0,
+                "d_ped": 8.0 + 0.1 * i,
+            }
             | {"v_m": 10.0, "a_m": -1.5 - 0.1 * i, "j_m": 0.3, "slow_lead": 0.4}
         )
     return pd.DataFrame(rows)
@@ -219,5 +237,19 @@ def test_table3_counts():
     t3 = table3(frame, decisions, t_min=2.0)
     assert t3.loc["AVs (passing the pedestrian)", "bmpc"] == 12 and t3.loc["AVs simulated", "bmpc"] == 24
     assert t3.loc["collisions", "baseline"] == 1 and t3.loc["collisions", "bmpc"] == 0
+    assert (
+        t3.loc["close passes (within 1 m, above 3 m/s)", "baseline"] == 1 and t3.loc["close passes (within 1 m, above 3 m/s)", "bmpc"] == 0
+    )
     assert t3.loc["gaps offered shorter than t_min = 2 s", "bmpc"] == 1
     assert t3.loc["shortest gap accepted [s]", "bmpc"] == 6.0 and t3.loc["shortest gap offered [s]", "baseline"] == 2.5
+
+
+def test_close_pass_steps():
+    """Within 1 m (contact included) at more than 3 m/s, the pedestrian on the road: nothing else."""
+    cfg = Config()
+    road = cfg.road
+    on_road, sidewalk = road.near_curb_y + 0.5, road.sidewalk_y
+    dist = np.array([0.0, 1.0, 1.01, 0.5, 0.5, 0.5])
+    v = np.array([5.0, 5.0, 5.0, 3.0, 5.0, 5.0])
+    y = np.array([on_road, on_road, on_road, on_road, sidewalk, road.far_curb_y + 0.1])
+    assert close_pass_steps(cfg, dist, v, y).tolist() == [True, True, False, False, False, False]
