@@ -129,7 +129,7 @@ class MPC:
         "beyond the paper: a window whose rectangles touch the crosswalk in the AV's band may only be yielded to, never passed",
     )
     crosswalk_clearance: float = _f(
-        1.0, 0, 5, "with crosswalk_right_of_way: protected rectangles on the crosswalk grow by this much each way [m]"
+        1.0, 0, 5, "with crosswalk_right_of_way: protected rectangles on the crosswalk grow by this much across the road [m]"
     )
     pass_margin_s: float = _f(0.0, 0, 10, "beyond the paper: a pass clears a window's rectangles this long before it starts [s]")
     max_side_combinations: int = _f(16, 1, 1024, "side-fixed: windows are merged until at most this many combinations [-]")

@@ -147,7 +147,7 @@ def test_right_of_way_never_passes_in_front_of_a_pedestrian_on_the_crosswalk(ego
     check_plan(CFG_ROW, ego, plan, with_clearance(CFG_ROW, obs, [True] * len(obs)))
     grown = with_clearance(CFG_ROW, obs, [True] * len(obs))
     for w in windows(CFG_ROW, grown):
-        if yield_only(CFG_ROW, grown, w, [True] * len(obs)):
+        if yield_only(CFG_ROW, grown, w, [True] * len(obs), ego.x):
             for i, rows in w.parts:
                 assert (plan.x[rows + 1] - REACH >= grown[i][rows, 1] - 1e-5).all()
                 assert plan.sides[i] == "yield"

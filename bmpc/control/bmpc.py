@@ -146,7 +146,7 @@ class BMPC:
         cfg, big = self.config, self.config.mpc.inactive_bound
         far, near = reachable(cfg, ego.x, ego.v, hard) if wins else (None, None)
         row = on_course if on_course is not None else (True,) * len(obs)
-        choices = [("yield",) if yield_only(cfg, obs, w, row) else ("yield", "pass") for w in wins]
+        choices = [("yield",) if yield_only(cfg, obs, w, row, ego.x) else ("yield", "pass") for w in wins]
         out = []
         for sides in itertools.product(*choices):
             lo, hi = side_bounds(cfg, obs, wins, sides, big, row)

@@ -13,10 +13,11 @@ Two options beyond the paper (off by default, so the defaults are its formulatio
 
 - ``mpc.crosswalk_right_of_way``: a window with a rectangle that touches the crosswalk
   (``road.crosswalk_x``) at an active row (the pedestrian is on the crosswalk in the AV's band, or a
-  retained mode predicts them there within the horizon) may only be yielded to (``yield_only``).
+  retained mode predicts them there within the horizon) may only be yielded to (``yield_only``) by
+  an AV still wholly behind it (one already level with the pedestrian clears the crosswalk instead).
   A pedestrian waiting on the sidewalk has no active rows, so passing them stays allowed. Those
-  rectangles also grow by ``mpc.crosswalk_clearance`` (1 m) each way first (``with_clearance``),
-  so the AV keeps that room beside and behind a pedestrian on the crosswalk too;
+  rectangles also grow across the road by ``mpc.crosswalk_clearance`` (1 m) while on the road
+  (``with_clearance``), so the AV passes behind a pedestrian on the crosswalk no closer;
 - ``mpc.pass_margin_s``: "pass" holds from that long before the window's first row
   (``pass_rows``, against the rectangles of those rows): the AV clears the pedestrian's predicted
   x-range at least that long before they are predicted in its band.
@@ -85,26 +86,35 @@ def windows(cfg: Config, obstacles: list[np.ndarray]) -> list[Window]:
     return out
 
 
-def yield_only(cfg: Config, obstacles: list[np.ndarray], win: Window, protected: Sequence[bool]) -> bool:
+def yield_only(cfg: Config, obstacles: list[np.ndarray], win: Window, protected: Sequence[bool], x0: float) -> bool:
     """With ``mpc.crosswalk_right_of_way``: must this window be yielded to? (A rectangle of a
-    ``protected`` obstacle overlaps the crosswalk's x-range at an active row.) False with the option off."""
+    ``protected`` obstacle overlaps the crosswalk's x-range at an active row, and the AV, at
+    ``x0`` now, is still wholly behind that rectangle's start: one whose front has reached it can
+    no longer yield, and clears it.) False with the option off."""
     if not cfg.mpc.crosswalk_right_of_way:
         return False
     lo, hi = cfg.road.crosswalk_x
-    return any(protected[i] and bool(((obstacles[i][rows, 1] >= lo) & (obstacles[i][rows, 0] <= hi)).any()) for i, rows in win.parts)
+    reach = cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty
+    return any(
+        protected[i]
+        and x0 - reach >= obstacles[i][rows[0], 1]
+        and bool(((obstacles[i][rows, 1] >= lo) & (obstacles[i][rows, 0] <= hi)).any())
+        for i, rows in win.parts
+    )
 
 
 def with_clearance(cfg: Config, obstacles: list[np.ndarray], protected: Sequence[bool]) -> list[np.ndarray]:
     """With ``mpc.crosswalk_right_of_way``: the rows of the ``protected`` obstacles where the
     rectangle is on the crosswalk (its x-range touches the crosswalk's, its centre is on the road),
-    grown by ``mpc.crosswalk_clearance`` each way: the AV keeps that much room to a pedestrian on
-    the crosswalk, behind and beside them as well as in front. A pedestrian still on the sidewalk
-    is not grown (passing them stays allowed)."""
+    grown across the road by ``mpc.crosswalk_clearance`` each way: the AV waits until a pedestrian
+    on the crosswalk is that far clear of its band, and so passes behind them no closer. (Along the
+    road the yield line stays: growing it would put an AV that already waits at it inside the
+    grown rectangle.) A pedestrian still on the sidewalk is not grown (passing them stays allowed)."""
     if not cfg.mpc.crosswalk_right_of_way or cfg.mpc.crosswalk_clearance == 0:
         return obstacles
     road, c = cfg.road, cfg.mpc.crosswalk_clearance
     lo, hi = road.crosswalk_x
-    grow = np.array([-c, c, -c, c])
+    grow = np.array([0.0, 0.0, -c, c])
     out = []
     for r, p in zip(obstacles, protected, strict=True):
         centre_y = (r[:, 2] + r[:, 3]) / 2

@@ -62,7 +62,7 @@ def solve_mixed_integer(ctrl, ego, obs: list[np.ndarray], lead_lo: np.ndarray, h
             if j != i:
                 continue
             idx = np.searchsorted(rows, w_rows)
-            if yield_only(cfg, obs, w, flags):
+            if yield_only(cfg, obs, w, flags, ego.x):
                 extra.append(b[idx] == 1)
             before = np.setdiff1d(pass_rows(cfg, w_rows), w_rows) if on_course is None or on_course[i] else w_rows[:0]
             if len(before):
