@@ -1,6 +1,10 @@
-"""One controller across runs (``bmpc compare``): the safety options against the paper's formulation.
+"""Runs side by side (``bmpc compare``): the safety options against the paper's formulation.
 
-Reads each run's ``report/interactions.csv`` (written by ``bmpc report``) and, for one controller,
+Run folders of ``bmpc simulate``: ``compare``. Folders of ``bmpc scenarios``: ``compare_scenarios``
+(per folder and controller: runs, passes, collisions, close passes, fallbacks, mean time lost, and
+one row per scenario run with its verdict and impact speed).
+
+For run folders, reads each run's ``report/interactions.csv`` (written by ``bmpc report``) and, for one controller,
 tabulates per run: pedestrians, collisions, close passes (``definitions.close_pass_steps``),
 fallbacks (once per episode), t_des from the shared origin and v_m (means with 95 % bootstrap
 intervals over episodes), and their paired differences (by episode and pedestrian) to the first
@@ -85,11 +89,55 @@ def compare(runs: list[Path], controller: str = "bmpc", seed: int = 0) -> pd.Dat
     return pd.DataFrame(rows)
 
 
+def compare_scenarios(folders: list[Path]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(summary per folder and controller, verdict per scenario run and folder/controller)."""
+    from bmpc.analysis.scenarios import INDEX_FILE
+
+    tables, settings = [], []
+    ref = json.loads((Path(folders[0]) / INDEX_FILE).read_text())["config"]
+    for f in folders:
+        path = Path(f) / "scenarios.csv"
+        if not path.is_file():
+            raise InputError(f"{f}: no scenarios.csv; run `bmpc scenarios --out {f}` first")
+        tables.append(pd.read_csv(path))
+        settings.append(", ".join(_differences(ref, json.loads((Path(f) / INDEX_FILE).read_text())["config"])) or "(reference)")
+    rows, cells = [], {}
+    for f, t, setting in zip(folders, tables, settings, strict=True):
+        for c, g in t.groupby("controller", sort=False):
+            label = f"{Path(f).name} {c}"
+            rows.append(
+                {
+                    "folder": Path(f).name,
+                    "controller": c,
+                    "settings": setting,
+                    "runs": len(g),
+                    "pass": int(g["pass"].sum()),
+                    "collisions": int(g["collision"].sum()),
+                    "close passes": int(g["close_passes"].sum()),
+                    "fallbacks": int(g["fallbacks"].sum()),
+                    "mean time lost [s]": round(float(g["time_lost"].mean()), 2),
+                }
+            )
+            cells[label] = {
+                r: ("pass" if ok else "FAIL") + (f" ({v:.1f})" if hit else "")
+                for r, ok, hit, v in zip(g["run"], g["pass"], g["collision"], g["impact_speed"], strict=True)
+            }
+    return pd.DataFrame(rows), pd.DataFrame(cells).rename_axis("run")
+
+
 def write(runs: list[Path], out_file: Path, controller: str = "bmpc") -> pd.DataFrame:
+    from bmpc.analysis.scenarios import INDEX_FILE
     from bmpc.io import write_bytes_atomic
 
-    table = compare(runs, controller)
-    text = f"# {controller} across runs (reference: {Path(runs[0]).name})\n\n{to_markdown(table, index=False)}\n\n{__doc__}"
+    if all((Path(r) / INDEX_FILE).is_file() for r in runs):
+        table, verdicts = compare_scenarios(runs)
+        text = (
+            f"# Scenario folders side by side (reference: {Path(runs[0]).name})\n\n{to_markdown(table, index=False)}\n\n"
+            f"Verdict per run (impact speed in m/s on a collision):\n\n{to_markdown(verdicts)}\n"
+        )
+    else:
+        table = compare(runs, controller)
+        text = f"# {controller} across runs (reference: {Path(runs[0]).name})\n\n{to_markdown(table, index=False)}\n\n{__doc__}"
     out_file.parent.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out_file, text.encode())
     write_bytes_atomic(out_file.with_suffix(".csv"), table.to_csv(index=False).encode())

@@ -536,17 +536,19 @@ def scenarios_cmd(
 
 @app.command("compare")
 def compare_cmd(
-    runs: Annotated[list[Path], typer.Argument(help="Run folders, each after bmpc report; the first is the reference.")],
-    controller: Annotated[str, typer.Option(help="bmpc or baseline.")] = "bmpc",
+    runs: Annotated[
+        list[Path], typer.Argument(help="Run folders (each after bmpc report) or folders of bmpc scenarios; the first is the reference.")
+    ],
+    controller: Annotated[str, typer.Option(help="bmpc or baseline (run folders).")] = "bmpc",
     out_file: Annotated[Path, typer.Option("--out", help="Markdown file (and a .csv beside it).")] = Path("runs/compare.md"),
 ) -> None:
-    """One controller across runs (e.g. the safety options against the paper's formulation): collisions, close passes, t_des, v_m."""
+    """Runs side by side (the safety options against the paper's formulation): close passes, t_des, v_m; or scenario verdicts."""
     from bmpc.analysis.compare import write
 
     if controller not in ("bmpc", "baseline"):
         raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc or baseline)")
     table = write(runs, out_file, controller)
-    print_table(f"{controller} across runs", list(table.columns), table.values.tolist())
+    print_table("side by side", list(table.columns), table.values.tolist())
     out.print(f"wrote {out_file} and {out_file.with_suffix('.csv')}")
 
 

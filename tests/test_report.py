@@ -98,3 +98,26 @@ def test_nothing_to_report(tmp_path):
     (junk / "ped-000000.rrd").write_bytes(b"not a recording")
     proc = run_cli("report", str(tmp_path / "junk"))
     assert proc.returncode == 2 and "could be read" in proc.stderr
+
+
+def test_compare_puts_runs_side_by_side(run):
+    """bmpc compare: the reference against a run with another setting, paired by episode and pedestrian."""
+    assert run_cli("report", str(run / "run")).returncode == 0
+    other = run / "vmax"
+    proc = run_cli(
+        "simulate", "--n", str(N), "--controller", "bmpc", "--set", "vehicle.v_max=17", "--out", str(other), "--model", str(run / "m.skops")
+    )
+    assert proc.returncode == 0, proc.stderr
+    proc = run_cli("compare", str(run / "run"), str(other), "--out", str(run / "cmp.md"))
+    assert_user_error(proc, str(other), "bmpc report")  # no report yet
+    assert run_cli("report", str(other)).returncode == 0
+    proc = run_cli("compare", str(run / "run"), str(other), "--out", str(run / "cmp.md"))
+    assert proc.returncode == 0, proc.stderr
+    table = pd.read_csv(run / "cmp.csv")
+    assert list(table["run"]) == ["run", "vmax"] and list(table["pedestrians"]) == [N, N]
+    assert table.loc[0, "settings"] == "(reference)" and table.loc[1, "settings"] == "vehicle.v_max=17.0"
+    assert table.loc[0, "Δt_des"] == "+0.00 [+0.00, +0.00]"
+    inter = pd.read_csv(run / "run" / "report" / "interactions.csv")
+    assert table.loc[0, "close passes"] == inter.loc[inter["controller"] == "bmpc", "close_passes"].sum()
+    assert "| run | settings |" in (run / "cmp.md").read_text()
+    assert_user_error(run_cli("compare", str(run / "run")), "at least two")

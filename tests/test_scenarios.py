@@ -195,3 +195,16 @@ def test_cli_runs_a_scenario_and_refuses_bad_input(tmp_path, model):
     assert (tmp_path / "other" / "keep.txt").read_text() == "mine"
     proc = run_cli("view", str(out), "--scenario", "ncap-near-25")
     assert_user_error(proc, "--scenario", "not in")
+
+
+def test_compare_puts_scenario_folders_side_by_side(library_runs):
+    from bmpc.analysis.compare import compare_scenarios
+
+    tables, root = library_runs
+    summary, verdicts = compare_scenarios([root / "paper", root / "options"])
+    assert list(summary["folder"]) == ["paper", "options"]
+    assert summary.loc[1, "settings"].count("=") == 3 and summary.loc[0, "settings"] == "(reference)"
+    assert summary.loc[1, "collisions"] == int(tables["options"]["collision"].sum())
+    assert set(verdicts.columns) == {"paper bmpc", "options bmpc"}
+    assert verdicts.loc["ncap-far-50@40", "options bmpc"] == "pass"
+    assert verdicts.loc["ncap-far-50@40", "paper bmpc"].startswith("FAIL (")
