@@ -3,8 +3,10 @@ scene (road, crosswalk, AVs and their plans, pedestrians, predicted rectangles),
 crosswalk (``view.*`` of the config), beside the time series (speed, acceleration, solve time).
 
 It opens on the interaction: the time panel selects the interaction window of the first pedestrian
-who crossed (``focus``) and the web viewer's address carries the time cursor at their walk start
-(or, without a crossing, at the entry into the decision zone); ``--at`` moves it. ``--compare``
+who crossed (``focus``); the native viewer gets its time cursor at their walk start (or, without a
+crossing, at the entry into the decision zone), paused, through ``rerun.experimental.ViewerClient``
+once it has loaded the recordings (``place_cursor``); ``--at`` moves it. The web viewer plays the
+selected window in a loop (its data proxy does not take ``set_time`` in rerun-sdk 0.41). ``--compare``
 merges both controllers' recordings of the episode into one (under ``bmpc/`` and ``baseline/``,
 one timeline) and shows the two scenes with their speed and acceleration overlaid."""
 
@@ -177,13 +179,43 @@ def _viewer_files(files: list[Path], where: Focus, compare: bool) -> Iterator[tu
         yield files, path
 
 
-def viewer_command(files: list[Path], blueprint_path: Path, web_port: int | None, grpc_port: int | None) -> list[str]:
+def viewer_command(files: list[Path], blueprint_path: Path, web_port: int | None, grpc_port: int) -> list[str]:
     rerun = str(Path(sys.executable).with_name("rerun"))
-    cmd = [rerun, *map(str, files), str(blueprint_path)]
+    # Rerun binds 0.0.0.0 unless told otherwise: keep its data port (and the web port) local.
+    cmd = [rerun, *map(str, files), str(blueprint_path), "--bind", "127.0.0.1", "--port", str(grpc_port)]
     if web_port is not None:
-        # Rerun binds 0.0.0.0 unless told otherwise: keep both its web and its data port local.
-        cmd += ["--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port)]
+        cmd += ["--web-viewer", "--web-viewer-port", str(web_port)]
     return cmd
+
+
+def viewer_url(grpc_port: int) -> str:
+    """The address ``rerun.experimental.ViewerClient`` connects to."""
+    return f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+
+
+def place_cursor(grpc_port: int, at: float, proc: subprocess.Popen, recordings: int, timeout: float = 30.0) -> str | None:
+    """Once the native viewer has loaded ``recordings`` recordings, put each one's time cursor at
+    ``at`` [s], paused. Returns None, or why it could not (the viewer is left as it is)."""
+    import time
+
+    from rerun.experimental import ViewerClient
+
+    deadline, why = time.monotonic() + timeout, "the viewer did not answer"
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            return f"the viewer exited (code {proc.returncode})"
+        try:
+            client = ViewerClient.connect(viewer_url(grpc_port))
+            loaded = [r for r in client.get_state().recordings if any(t.name == TIMELINE for t in r.timelines)]
+            if len(loaded) >= recordings:
+                for r in loaded:
+                    client.set_time(TIMELINE, duration=at, play_state="paused", recording=r.store_id)
+                return None
+            why = f"{len(loaded)} of {recordings} recordings loaded"
+        except Exception as exc:  # not up yet (transport error), or refused: retry until the deadline
+            why = f"{type(exc).__name__}: {exc}"
+        time.sleep(0.25)
+    return why
 
 
 def view(files: list[Path], web_port: int | None = None, announce=print, at: float | None = None, compare: bool = False) -> int:
@@ -206,14 +238,18 @@ def view(files: list[Path], web_port: int | None = None, announce=print, at: flo
 
 def _run(files: list[Path], web_port: int | None, announce, where: Focus, compare: bool) -> int:
     with _viewer_files(files, where, compare) as (shown, bp):
-        grpc_port = free_port() if web_port is not None else None
+        grpc_port = free_port()
         # The viewer's own output is discarded: a pipe nobody reads would fill and block it.
         proc = subprocess.Popen(
             viewer_command(shown, bp, web_port, grpc_port), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )
-        if web_port is not None:
-            announce(f"Web viewer: {web_url(web_port, grpc_port, where.at)}")
         try:
+            if web_port is not None:
+                announce(f"Web viewer: {web_url(web_port, grpc_port, where.at)}")
+            else:
+                why = place_cursor(grpc_port, where.at, proc, len(shown))
+                state = f"time cursor at {where.at:.1f} s" if why is None else f"could not place the time cursor ({why})"
+                announce(f"Viewer at {viewer_url(grpc_port)}: {state}, window {where.window[0]:.1f}-{where.window[1]:.1f} s selected")
             return proc.wait()
         except KeyboardInterrupt:
             return 0
