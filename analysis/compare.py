@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from bmpc.analysis.tables import bootstrap_ci, to_markdown
-from bmpc.config import from_dict, to_dict
+from bmpc.config import differences, from_dict, to_dict
 from bmpc.errors import InputError
 from bmpc.record import MANIFEST
 
@@ -39,18 +39,6 @@ def _interactions(run_dir: Path, controller: str) -> pd.DataFrame:
     if frame.empty:
         raise InputError(f"{path}: no {controller} rows")
     return frame
-
-
-def _differences(first: dict, other: dict, prefix: str = "") -> list[str]:
-    out = []
-    for k, v in other.items():
-        if k == "view":
-            continue
-        if isinstance(v, dict):
-            out += _differences(first.get(k, {}), v, f"{prefix}{k}.")
-        elif first.get(k) != v:
-            out.append(f"{prefix}{k}={v}")
-    return out
 
 
 def _config(run_dir: Path) -> dict:
@@ -72,7 +60,7 @@ def compare(runs: list[Path], controller: str = "bmpc", seed: int = 0) -> pd.Dat
         e = frame.drop_duplicates("index")
         row = {
             "run": Path(run).name,
-            "settings": ", ".join(_differences(configs[0], cfg)) or "(reference)",
+            "settings": ", ".join(differences(configs[0], cfg)) or "(reference)",
             "pedestrians": len(frame),
             "collisions": int(frame["collisions"].sum()),
             "close passes": int(frame["close_passes"].sum()),
@@ -100,7 +88,7 @@ def compare_scenarios(folders: list[Path]) -> tuple[pd.DataFrame, pd.DataFrame]:
         if not path.is_file():
             raise InputError(f"{f}: no scenarios.csv; run `bmpc scenarios --out {f}` first")
         tables.append(pd.read_csv(path))
-        settings.append(", ".join(_differences(ref, json.loads((Path(f) / INDEX_FILE).read_text())["config"])) or "(reference)")
+        settings.append(", ".join(differences(ref, json.loads((Path(f) / INDEX_FILE).read_text())["config"])) or "(reference)")
     rows, cells = [], {}
     for f, t, setting in zip(folders, tables, settings, strict=True):
         for c, g in t.groupby("controller", sort=False):

@@ -266,6 +266,23 @@ def config_hash(cfg: Config) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def differences(reference: dict[str, Any], other: dict[str, Any], prefix: str = "") -> list[str]:
+    """``key=value`` for every key of ``other`` (a ``to_dict`` tree) that differs from ``reference``;
+    a key ``reference`` lacks (a configuration made by an older bmpc) reads ``key=value (new)``.
+    The presentation-only ``view`` section is left out."""
+    out = []
+    for k, v in other.items():
+        if not prefix and k == "view":
+            continue
+        if isinstance(v, dict):
+            out += differences(reference.get(k, {}) if isinstance(reference.get(k), dict) else {}, v, f"{prefix}{k}.")
+        elif k not in reference:
+            out.append(f"{prefix}{k}={v} (new)")
+        elif reference[k] != v:
+            out.append(f"{prefix}{k}={v}")
+    return out
+
+
 def _coerce(path: str, f: dataclasses.Field, value: Any) -> Any:
     if "choices" in f.metadata:
         choices = f.metadata["choices"]

@@ -44,7 +44,7 @@ def test_simulate_resume_and_refusals(tmp_path, model_file):
     assert_user_error(run_cli("simulate", "--n", "2", "--out", str(run), "--model", str(model_file)), "--resume")
     for change in ("mpc.w_speed=0.02", "sim.pedestrians=2"):  # another number of pedestrians is another configuration
         assert_user_error(
-            run_cli("simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--set", change), "config"
+            run_cli("simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--set", change), "config", change
         )
     proc = run_cli(
         "simulate", "--n", "3", "--out", str(run), "--model", str(model_file), "--resume", "--controller", "baseline", "--workers", "1"

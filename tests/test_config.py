@@ -1,6 +1,6 @@
 import pytest
 
-from bmpc.config import Config, ConfigError, config_hash, from_dict, load_config, to_dict
+from bmpc.config import Config, ConfigError, config_hash, differences, from_dict, load_config, to_dict
 
 
 def test_defaults_are_table_ii(cfg):
@@ -85,3 +85,11 @@ def test_defaults_are_the_papers_reading(cfg):
     assert (cfg.predictor.mode_rule, cfg.predictor.risk_budget) == ("risk-budget", 0.0)
     assert (cfg.traffic.t_min_role, cfg.traffic.min_time_gap) == ("headway", 2.0)
     assert not hasattr(cfg.vehicle, "headway_s")
+
+
+def test_differences_name_changed_and_new_keys():
+    old = to_dict(load_config(None, {"mpc.w_speed": 0.02}))
+    del old["mpc"]["crosswalk_clearance"]  # as a configuration written before the key existed
+    new = to_dict(load_config(None, {"view.x_min": -30.0}))
+    assert differences(old, new) == ["mpc.w_speed=0.01", "mpc.crosswalk_clearance=1.0 (new)"]
+    assert differences(new, new) == []

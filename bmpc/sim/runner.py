@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from bmpc.config import Config, config_hash, from_dict, to_dict
+from bmpc.config import Config, config_hash, differences, from_dict, to_dict
 from bmpc.errors import InputError
 from bmpc.io import write_bytes_atomic
 from bmpc.record import MANIFEST, RECORDINGS, recording_path
@@ -146,7 +146,11 @@ def check_run_dir(run_dir: Path, cfg: Config, resume: bool, seed: int | None = N
     if resume and (run_dir / MANIFEST).exists():
         manifest = read_manifest(run_dir)
         if manifest.get("config_hash") != config_hash(cfg):
-            raise InputError(f"--resume: {run_dir} was run with config {manifest.get('config_hash')}, this config is {config_hash(cfg)}")
+            diff = differences(manifest.get("config", {}), to_dict(cfg))
+            what = f" ({', '.join(diff[:4])}{', ...' if len(diff) > 4 else ''})" if diff else ""
+            raise InputError(
+                f"--resume: {run_dir} was run with config {manifest.get('config_hash')}, this config is {config_hash(cfg)}{what}"
+            )
         if seed is not None and manifest.get("seed") != seed:
             raise InputError(f"--resume: {run_dir} was run with --seed {manifest.get('seed')}, this run has --seed {seed}")
         if model_sha256 is not None and manifest.get("model_sha256") not in (None, model_sha256):
