@@ -208,3 +208,11 @@ def test_compare_puts_scenario_folders_side_by_side(library_runs):
     assert set(verdicts.columns) == {"paper bmpc", "options bmpc"}
     assert verdicts.loc["ncap-far-50@40", "options bmpc"] == "pass"
     assert verdicts.loc["ncap-far-50@40", "paper bmpc"].startswith("FAIL (")
+
+
+def test_the_same_seed_gives_the_same_run_and_another_seed_another(model):
+    run = next(r for r in runs(load_library(CFG)) if r.name == "turn-back@50")
+    logs = [run_one(CFG, model, run, "bmpc", seed)[1] for seed in (0, 0, 1)]
+    a, b, c = [np.asarray(log.peds[0].estimate["x"]) for log in logs]
+    assert np.array_equal(a, b) and np.array_equal(np.asarray(logs[0].avs[0].a), np.asarray(logs[1].avs[0].a))
+    assert not np.array_equal(a, c)  # the measurement noise comes from the seed
