@@ -79,16 +79,16 @@ def compare(runs: list[Path], controller: str = "bmpc", seed: int = 0) -> pd.Dat
 
 def compare_scenarios(folders: list[Path]) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(summary per folder and controller, verdict per scenario run and folder/controller)."""
-    from bmpc.analysis.scenarios import INDEX_FILE
+    from bmpc.analysis.scenarios import load_index
 
     tables, settings = [], []
-    ref = json.loads((Path(folders[0]) / INDEX_FILE).read_text())["config"]
+    ref = load_index(folders[0])["config"]
     for f in folders:
         path = Path(f) / "scenarios.csv"
         if not path.is_file():
             raise InputError(f"{f}: no scenarios.csv; run `bmpc scenarios --out {f}` first")
         tables.append(pd.read_csv(path))
-        settings.append(", ".join(differences(ref, json.loads((Path(f) / INDEX_FILE).read_text())["config"])) or "(reference)")
+        settings.append(", ".join(differences(ref, load_index(f)["config"])) or "(reference)")
     rows, cells = [], {}
     for f, t, setting in zip(folders, tables, settings, strict=True):
         for c, g in t.groupby("controller", sort=False):
@@ -114,8 +114,8 @@ def compare_scenarios(folders: list[Path]) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 
 def write(runs: list[Path], out_file: Path, controller: str = "bmpc") -> pd.DataFrame:
-    from bmpc.analysis.scenarios import INDEX_FILE
     from bmpc.io import write_bytes_atomic
+    from bmpc.scenario.spec import INDEX_FILE
 
     if all((Path(r) / INDEX_FILE).is_file() for r in runs):
         table, verdicts = compare_scenarios(runs)

@@ -46,11 +46,8 @@ from bmpc.errors import InputError
 from bmpc.frame import Frame
 from bmpc.pedestrian.states import State
 from bmpc.record import Recording, read, recording_path
-from bmpc.scenario.spec import Run, load_library, runs
+from bmpc.scenario.spec import INDEX_FILE, LIBRARY_COPY, Run, load_library, runs
 from bmpc.vehicle import AV, footprint_distance, footprints_overlap
-
-INDEX_FILE = "scenarios.json"
-LIBRARY_COPY = "library.toml"
 
 
 def load_index(out_dir: Path) -> dict:

@@ -38,11 +38,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bmpc.config import Config, ConfigError, load_config
+from bmpc.config import Config, ConfigError, load_config, to_dict
 from bmpc.errors import InputError
 from bmpc.frame import Frame
 
 LIBRARY = Path(__file__).with_name("library.toml")
+# A scenario folder (``bmpc scenarios --out DIR``): DIR/INDEX_FILE names the runs, DIR/LIBRARY_COPY is the library as run.
+INDEX_FILE = "scenarios.json"
+LIBRARY_COPY = "library.toml"
 CRITERIA = ("ideal-braking",)
 LEG_KINDS = ("walk", "wait", "until", "gap", "impact")
 SCENE_X, SCENE_Y = 100.0, 20.0  # [m] where a pedestrian may be, |x| and |y|
@@ -100,8 +103,6 @@ class Scenario:
 
     def config(self, base: Config, speed_kmh: float) -> Config:
         """The configuration of one run: ``base``, this entry's ``set``, the test speed as v_ref."""
-        from bmpc.config import to_dict
-
         data = to_dict(base)
         data.pop("view")
         flat = _flatten(data)

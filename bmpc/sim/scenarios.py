@@ -27,13 +27,11 @@ from bmpc.io import write_bytes_atomic
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.record import EpisodeLog
 from bmpc.scenario.pedestrian import ScenarioPedestrian, line_of_sight
-from bmpc.scenario.spec import Run
+from bmpc.scenario.spec import INDEX_FILE, LIBRARY_COPY, Run
 from bmpc.seeding import pedestrian_streams
 from bmpc.sim.episode import run_episode
 from bmpc.sim.world import walker
 from bmpc.traffic import FixedTraffic, Spawn
-
-INDEX_FILE = "scenarios.json"
 
 
 def av_spawns(run: Run) -> list[Spawn]:
@@ -126,5 +124,5 @@ def _run_all(base, model, runs, controllers, out_dir: Path, library_text: str, s
         "config": to_dict(base),
         "runs": [{"index": r.index, "name": r.name, "scenario": r.scenario.name, "speed_kmh": r.speed_kmh} for r in runs],
     }
-    write_bytes_atomic(out_dir / "library.toml", library_text.encode())
+    write_bytes_atomic(out_dir / LIBRARY_COPY, library_text.encode())
     write_bytes_atomic(out_dir / INDEX_FILE, json.dumps(index, indent=2).encode())
