@@ -162,15 +162,18 @@ class Pedestrian:
     motion_noise: float = _f(0.03, 0, 1, "std of the white velocity noise added each step [m/s]")
     start_distance: float = _f(6.0, 0, 100, "the pedestrian appears this far before the decision zone [m]")
     walk_away_distance: float = _f(3.0, 0, 100, "after leaving the zone/crossing, done after this much walking [m]")
-    # Critical gap (random utility): t_c ~ Normal(mu(features), sigma) drawn at each decision.
-    walk_speed_nominal: float = _f(1.25, 0.1, 3, "S_p in HCM t_c = L/S_p + t_s [m/s]")
-    startup_time: float = _f(1.025, 0, 10, "t_s, HCM start-up time [s]")
+    # Critical gap (random utility): t_c ~ Normal(mu(features) + person offset, sigma) drawn at each
+    # decision; the form is the HCM critical headway, its coefficients the VR study's pooled fit.
+    walk_speed_nominal: float = _f(1.3333, 0.1, 3, "S_p in HCM t_c = L/S_p + t_s: 1/S_p is the curb coefficient [m/s]")
+    startup_time: float = _f(0.26, -10, 10, "t_s, HCM start-up time [s]")
     clear_margin: float = _f(0.5, 0, 5, "added to curb distance + lane width to give L [m]")
-    rolling_gain: float = _f(0.5, 0, 5, "critical gap shortening per m/s of current speed [s/(m/s)]")
-    impatience: float = _f(1.2, 0, 10, "critical gap shortening after a long wait [s]")
+    rolling_gain: float = _f(0.52, -5, 5, "critical gap shortening per m/s of current speed [s/(m/s)]")
+    impatience: float = _f(0.0, 0, 10, "critical gap shortening after a long wait (0: none, as in the VR study) [s]")
     impatience_tau: float = _f(8.0, 0.1, 100, "time scale of impatience [s]")
-    crosswalk_penalty: float = _f(0.25, 0, 5, "critical gap added per m from the crosswalk centre [s/m]")
-    critical_gap_sd: float = _f(1.58, 0.01, 10, "sigma of t_c (variance 2.5 s^2, Feliciani 2017) [s]")
+    wait_gain: float = _f(0.0, -1, 1, "critical gap added per second of waiting, linear (fit-behaviour's wait term) [s/s]")
+    crosswalk_penalty: float = _f(0.43, -5, 5, "critical gap added per m along the road from the crosswalk centre [s/m]")
+    critical_gap_sd: float = _f(1.33, 0.01, 10, "sigma of t_c within one person (a fresh draw at every decision) [s]")
+    person_sd: float = _f(0.62, 0, 5, "SD of the per-person offset of the critical gap (people differ) [s]")
     max_gap: float = _f(20.0, 1, 1000, "gaps are capped here (no AV or a stopped AV) [s]")
 
 
@@ -221,9 +224,32 @@ class Traffic:
 @dataclass(frozen=True)
 class Sim:
     time_cap: float = _f(120.0, 10, 10000, "an episode ends here at the latest [s]")
-    synth_sessions: int = _f(2000, 1, 10**7, "default number of synthesized training sessions [-]")
+    synth_sessions: int = _f(1000, 1, 10**7, "default number of synthesized training sessions [-]")
     pedestrians: int = _f(1, 1, 64, "pedestrians per episode: the first at t = 0 (the paper's one), the others arriving later [-]")
     arrival_window: float = _f(30.0, 0, 10000, "the other pedestrians arrive at times ~ U(0, arrival_window) [s]")
+
+
+@dataclass(frozen=True)
+class Synth:
+    """The conditions of ``bmpc synth-ped``'s training sessions (not of ``simulate``)."""
+
+    traffic: str = _choice(
+        "study",
+        ("study", "table2"),
+        "training sessions: 'study' (the VR study's: dense gaps, approach from up to approach_max, varied standing spots) "
+        "or 'table2' (the simulation's traffic and sidewalk)",
+    )
+    approach_min: float = _f(2.5, 0, 50, "study: pedestrians appear at least this far along the road before the crosswalk centre [m]")
+    approach_max: float = _f(11.5, 0, 50, "study: ... and at most this far; they decide on every gap from there on [m]")
+    lateral_approach_max: float = _f(3.5, 0, 20, "study: they come from up to this much farther from the curb than their standing spot [m]")
+    stand_curb_median: float = _f(0.55, 0.05, 10, "study: median distance from the curb of the standing spot (log-normal) [m]")
+    stand_curb_spread: float = _f(0.45, 0, 3, "study: log-normal sigma of that distance [-]")
+    stand_curb_max: float = _f(2.2, 0.1, 10, "study: standing spots are clipped to this distance from the curb [m]")
+    road_share: float = _f(0.02, 0, 1, "study: share of pedestrians who stand just on the road (up to 0.3 m past the curb) [-]")
+    slow_down: float = _f(1.25, 0, 10, "study: within this distance of their standing spot they slow down in proportion to it [m]")
+    wait_sway: float = _f(0.1, 0, 1, "study: std of the velocity noise of a standing pedestrian (body sway) [m/s]")
+    lead_gap_share: float = _f(0.5, 0, 0.84, "study: share of sessions whose first gap (offered while approaching) is 4-6 s [-]")
+    time_cap: float = _f(300.0, 10, 10000, "study: a session ends here at the latest (waits reach minutes) [s]")
 
 
 @dataclass(frozen=True)
@@ -248,6 +274,7 @@ class Config:
     predictor: Predictor = field(default_factory=Predictor)
     traffic: Traffic = field(default_factory=Traffic)
     sim: Sim = field(default_factory=Sim)
+    synth: Synth = field(default_factory=Synth)
     view: View = field(default_factory=View)
 
     @property
@@ -341,6 +368,7 @@ def _validate(cfg: Config) -> Config:
         ("road.decision_zone_start < road.decision_zone_end", cfg.road.decision_zone_start < cfg.road.decision_zone_end),
         ("road.sidewalk_y < road.near_curb_y", cfg.road.sidewalk_y < cfg.road.near_curb_y),
         ("road.far_curb_y < road.far_sidewalk_y", cfg.road.far_curb_y < cfg.road.far_sidewalk_y),
+        ("synth.approach_min <= synth.approach_max", cfg.synth.approach_min <= cfg.synth.approach_max),
         ("view.x_min < view.x_max", cfg.view.x_min < cfg.view.x_max),
         ("view.y_min < view.y_max", cfg.view.y_min < cfg.view.y_max),
     ]

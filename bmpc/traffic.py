@@ -107,3 +107,56 @@ class FixedTraffic:
 
     def poll(self, t: float, last: tuple[float, float] | None) -> Spawn | None:
         return None
+
+
+# The VR study's offered gaps at decision time (vr-gap-study.md): (lower, upper [s], gaps offered).
+STUDY_GAPS: tuple[tuple[float, float, int], ...] = ((1, 2, 403), (2, 3, 1436), (3, 4, 279), (4, 5, 375), (5, 6, 80), (6, 9, 72))
+STUDY_LEAD_GAP = (4.0, 5.5)  # [s] the range of a session's first gap, when it is a long one
+
+
+class StudyTraffic:
+    """The VR study's traffic for training sessions (``synth.traffic = "study"``): AVs at one
+    constant speed (drawn per session from Table II's spawn speeds) whose gaps at x = 0 are drawn
+    from the study's offered gaps (``STUDY_GAPS``: piecewise uniform, so 54 % of them 2-3 s). The
+    first AV's rear passes x = 0 within the first 0.5-3 s; AVs ahead of it are on the road at t = 0."""
+
+    def __init__(self, cfg: Config, rng: np.random.Generator) -> None:
+        self._cfg, self._rng = cfg, rng
+        tr = cfg.traffic
+        self._v = float(rng.uniform(max(tr.spawn_speed_min, 1.0), max(tr.spawn_speed_max, 1.0)))
+        # The study's gaps less the 4-6 s ones that lead sessions (synth.lead_gap_share of 540 crossings).
+        counts = np.array([n for _, _, n in STUDY_GAPS], dtype=float)
+        long = counts[3] + counts[4]
+        counts[3:5] *= max(long - cfg.synth.lead_gap_share * 540, 0.0) / long
+        self._share = counts / counts.sum()
+        lead = (tr.x_spawn + cfg.vehicle.length / 2) / self._v  # spawn to rear passing x = 0 [s]
+        self._travel = lead
+        self._next_pass = float(rng.uniform(0.5, 3.0))
+        self._lead = bool(rng.random() < cfg.synth.lead_gap_share)  # the first gap is a long one
+        self._passes = 0
+        self._initial: list[Spawn] = []
+        while self._next_pass - lead <= 0.0:  # spawned before t = 0
+            self._initial.append(Spawn(self._x_at(0.0), self._v))
+            self._advance()
+
+    def _x_at(self, t: float) -> float:
+        """Centre x at time t of the next AV (its rear passes x = 0 at ``_next_pass``)."""
+        return -self._cfg.vehicle.length / 2 + self._v * (self._next_pass - t)
+
+    def _advance(self) -> None:
+        self._passes += 1
+        if self._lead and self._passes == 1:
+            lo, hi = STUDY_LEAD_GAP
+        else:
+            lo, hi, _ = STUDY_GAPS[int(self._rng.choice(len(STUDY_GAPS), p=self._share))]
+        self._next_pass += float(self._rng.uniform(lo, hi)) + self._cfg.vehicle.length / self._v
+
+    def initial(self) -> list[Spawn]:
+        return list(self._initial)
+
+    def poll(self, t: float, last: tuple[float, float] | None) -> Spawn | None:
+        if t + 1e-9 < self._next_pass - self._travel:
+            return None
+        spawn = Spawn(self._x_at(t), self._v)
+        self._advance()
+        return spawn

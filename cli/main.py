@@ -72,10 +72,11 @@ def synth_ped(
 
 def _metrics_table(metrics: dict, title: str = "Gap acceptance, held-out") -> None:
     keys = ["accuracy", "roc_auc", "brier", "log_loss"]
-    truth = metrics.get("ground_truth")
+    truth = metrics.get("behaviour") or metrics.get("ground_truth")
     rows = [["model", *[metrics["model"][k] for k in keys]]]
-    if truth is not None:
-        rows.append(["ground_truth", *[truth[k] for k in keys]])
+    for name in ("behaviour", "ground_truth"):
+        if metrics.get(name) is not None:
+            rows.append([name, *[metrics[name][k] for k in keys]])
     groups = f"{metrics['n_test_groups']} {metrics['group_column']}s"
     print_table(f"{title} ({metrics['n_test']} decisions, {groups})", ["", *keys], rows)
     m = metrics["model"]
@@ -83,8 +84,8 @@ def _metrics_table(metrics: dict, title: str = "Gap acceptance, held-out") -> No
         out.print(f"selected: {metrics['selected']}; {metrics.get('note', 'no ground truth')}")
         return
     out.print(
-        f"selected: {metrics['selected']}; Brier {100 * (m['brier'] / truth['brier'] - 1):+.1f} % vs ground truth (target <= +10 %), "
-        f"ROC AUC {m['roc_auc'] - truth['roc_auc']:+.4f} (target >= -0.03)"
+        f"selected: {metrics['selected']}; Brier {100 * (m['brier'] / truth['brier'] - 1):+.1f} % vs the behaviour given the features "
+        f"(target <= +10 %), ROC AUC {m['roc_auc'] - truth['roc_auc']:+.4f} (target >= -0.03); ground_truth knows each person's offset"
     )
 
 
@@ -101,8 +102,8 @@ def _decisions(folder: Path) -> object:
         names = pq.read_schema(path).names
     except (OSError, ValueError):  # missing or unreadable: read_parquet says which, in one line
         names = []
-    optional = [c for c in ("group", "p_true") if c in names]
-    finite = [*FEATURES, *(["p_true"] if "p_true" in optional else [])]
+    optional = [c for c in ("group", "p_true", "p_features") if c in names]
+    finite = [*FEATURES, *(c for c in ("p_true", "p_features") if c in optional)]
     return read_parquet(path, ["session", *FEATURES, "accepted", *optional], finite=finite)
 
 
@@ -121,8 +122,9 @@ def _eval_gap_model(cfg: Config, gap_model, folder: Path, out_file: Path) -> Non
         raise InputError(f"{folder}: 'accepted' must contain both accepted and rejected gaps")
     p_model, p_synth = gap_model.p_accept(X), p_accept_true(cfg, X)
     scores = {"model": score(y, p_model), "synthetic_behaviour": score(y, p_synth)}
-    if "p_true" in df.columns:
-        scores["p_true"] = score(y, df["p_true"].to_numpy(dtype=float))
+    for name in ("p_features", "p_true"):
+        if name in df.columns:
+            scores[name] = score(y, df[name].to_numpy(dtype=float))
     keys = ["accuracy", "roc_auc", "brier", "log_loss"]
     print_table(
         f"Gap acceptance on {folder} ({len(df)} decisions)", ["", *keys], [[name, *[s[k] for k in keys]] for name, s in scores.items()]
@@ -153,6 +155,74 @@ def import_ped(
         f"wrote {out_dir / DECISION_FILE} and {out_dir / SOURCE_FILE}: {len(frame)} gaps, {int(frame['accepted'].sum())} accepted, "
         f"{source['crossings']} crossings, {source['subjects']} subjects (decision codes {codes})"
     )
+
+
+@app.command("fit-behaviour")
+def fit_behaviour_cmd(
+    data: Annotated[Path, typer.Option(help="Folder with gap_decisions.parquet (synthesized or imported).")],
+    out_file: Annotated[
+        Path | None, typer.Option("--out", help="TOML fragment of the fitted behaviour, for --config [default: DATA/behaviour.toml].")
+    ] = None,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Fit the ground-truth behaviour (critical gap: its mean in the features, within-person spread,
+    per-person offset SD) to a decisions dataset by maximum likelihood; print estimates with
+    standard errors and write a TOML fragment that --config of synth-ped, simulate, scenarios and
+    sweep accepts."""
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.fit import NAMES, fit_behaviour
+
+    cfg = _config(config, set_)
+    df = _decisions(data)
+    target = out_file if out_file is not None else data / "behaviour.toml"
+    with out.status("fitting (maximum likelihood, Gauss-Hermite over the per-person offsets)..."):
+        fit = fit_behaviour(df)
+    fragment = fit.fragment(cfg)
+    units = {"b0": "s", "b_curb": "s/m", "b_cw": "s/m", "b_speed": "s/(m/s)", "b_wait": "s/s", "sigma": "s", "tau": "s"}
+    rows = [[f"{k} [{units[k]}]", fit.estimates[k], fit.std_errors[k]] for k in NAMES]
+    people = f"{fit.n_groups} people" if fit.random_offset else "no groups: tau fixed at 0"
+    print_table(f"Behaviour fitted to {data} ({fit.n_decisions} decisions, {people})", ["parameter", "estimate", "std. error"], rows)
+    w, se = fit.estimates["b_wait"], fit.std_errors["b_wait"]
+    verdict = "rising impatience" if w < -2 * se else "no rising impatience"
+    out.print(f"mu = b0 + b_curb max(curb, 0) + b_cw |x| - b_speed speed + b_wait wait; wait term {w:+.4f} +- {se:.4f} s/s: {verdict}")
+    write_bytes_atomic(target, fragment.encode())
+    out.print(f"wrote {target}")
+
+
+@app.command("study-check")
+def study_check(
+    data: Annotated[Path, typer.Option(help="Folder with gap_decisions.parquet.")] = DEFAULT_DATA,
+) -> None:
+    """A decisions dataset beside the VR study's figures: acceptance per gap bin and each feature's
+    quantiles (5/25/50/75/95 %) per outcome; writes DATA/study_check.md."""
+    from bmpc.analysis.tables import to_markdown
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.study import BIN_TOLERANCE, MEDIAN_TOLERANCE, MIN_BIN, gap_table, quantile_table
+
+    df = _decisions(data)
+    gaps, quant = gap_table(df), quantile_table(df)
+    print_table(
+        f"Acceptance per gap bin: {data} ({len(df)} decisions) beside the VR study (2,645)",
+        ["gap", "study", "study share", "dataset", "share", "difference", f"within {100 * BIN_TOLERANCE:.0f} pts"],
+        [
+            [r.gap, r.study_offered, r.study_share, r.offered, r.share, r.difference, "-" if r.within is None else str(r.within)]
+            for r in gaps.itertuples()
+        ],
+    )
+    print_table(
+        "Quantiles 5 / 25 / 50 / 75 / 95 % at decision time (crosswalk distance 2-D, as the study's)",
+        ["feature", "outcome", "study", "dataset", f"median within {100 * MEDIAN_TOLERANCE:.0f} %"],
+        [[r.feature, r.outcome, r.study, r.dataset, str(r.within)] for r in quant.itertuples()],
+    )
+    judged = gaps[gaps.within.notna()]
+    out.print(
+        f"{int(judged.within.sum())} of {len(judged)} gap bins with >= {MIN_BIN} study decisions within {100 * BIN_TOLERANCE:.0f} points; "
+        f"{int(quant.within.sum())} of {len(quant)} medians within {100 * MEDIAN_TOLERANCE:.0f} %"
+    )
+    md = "\n\n".join([f"# {data} beside the VR study", to_markdown(gaps, index=False), to_markdown(quant, index=False)])
+    write_bytes_atomic(data / "study_check.md", (md + "\n").encode())
+    out.print(f"wrote {data / 'study_check.md'}")
 
 
 @app.command("train-ped")
@@ -216,7 +286,7 @@ def eval_ped(
         _eval_gap_model(cfg, gap_model, data, out_file or DEFAULT_MODELS / "gap_eval.json")
         return
     out_file = out_file or DEFAULT_MODELS / "predictor_eval.json"
-    traj, _ = synthesize(cfg, sessions, seed)
+    traj, _ = synthesize(cfg, sessions, seed, conditions="table2")  # where the predictor is used
     with out.status(f"predicting {sessions} held-out sessions..."):
         per, times = evaluate_sessions(cfg, gap_model, traj.to_pandas(), np.random.default_rng(seed))
     table = summarize(per)

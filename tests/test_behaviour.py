@@ -1,26 +1,50 @@
 import numpy as np
 
-from bmpc.pedestrian.behaviour import Traits, TruePedestrian, critical_gap_mean, p_accept_true
+from bmpc.pedestrian.behaviour import Traits, TruePedestrian, critical_gap_mean, draw_traits, p_accept_true, population_sd
 from bmpc.pedestrian.features import FEATURES
 from bmpc.pedestrian.states import State
+from bmpc.pedestrian.synth import synthesize
 from bmpc.seeding import streams
 
 
-def test_reference_critical_gap_is_feliciani(cfg):
-    # walking at 1.25 m/s, 0.5 m from the curb, at the crosswalk centre, no wait: N(4.0, 2.5)
-    f = np.array([4.0, 0.0, 0.5, 0.0, 1.25])
-    assert abs(float(critical_gap_mean(cfg, f)) - 4.0) < 1e-9
-    assert abs(cfg.pedestrian.critical_gap_sd**2 - 2.5) < 0.01
-    assert abs(float(p_accept_true(cfg, f)) - 0.5) < 1e-9
+def test_default_critical_gap_is_the_study_fit(cfg):
+    # the VR study's pooled probit: mu = 3.30 + 0.75 max(curb, 0) + 0.43 |x| - 0.52 speed, no impatience
+    f = np.array([4.0, 0.0, 0.0, 0.0, 0.0])
+    base = float(critical_gap_mean(cfg, f))
+    for i, slope in ((1, 0.0), (2, 0.75), (3, 0.43), (4, -0.52)):
+        g = f.copy()
+        g[i] += 2.0
+        assert abs((float(critical_gap_mean(cfg, g)) - base) / 2.0 - slope) < 0.005, FEATURES[i]
+    on_road = f.copy()
+    on_road[2] = -0.3  # on the road the curb term stops at 0
+    assert float(critical_gap_mean(cfg, on_road)) == base
+    # within-person and between-person spreads make up the pooled sigma of about 1.51 s
+    assert abs(population_sd(cfg) - 1.51) < 0.05
 
 
-def test_every_feature_moves_the_probability(cfg):
+def test_people_differ_by_an_offset(cfg):
+    rng = np.random.default_rng(5)
+    offsets = np.array([draw_traits(cfg, rng).gap_offset for _ in range(4000)])
+    assert abs(offsets.std() - cfg.pedestrian.person_sd) < 0.03 and abs(offsets.mean()) < 0.03
+    f = np.array([4.0, 0.0, 0.5, 0.5, 0.0])
+    cautious, bold = float(p_accept_true(cfg, f, offset=1.0)), float(p_accept_true(cfg, f, offset=-1.0))
+    population = float(p_accept_true(cfg, f))
+    assert cautious < population < bold
+    # the population probability is the person's averaged over offsets
+    grid = np.linspace(-5, 5, 2001) * cfg.pedestrian.person_sd
+    w = np.exp(-0.5 * (grid / cfg.pedestrian.person_sd) ** 2)
+    mean = sum(float(p_accept_true(cfg, f, offset=u)) * wi for u, wi in zip(grid, w, strict=True)) / w.sum()
+    assert abs(mean - population) < 1e-4
+
+
+def test_every_feature_but_the_wait_moves_the_probability(cfg):
     base = np.array([4.0, 2.0, 0.5, 0.5, 0.6])
     p0 = float(p_accept_true(cfg, base))
     for i, name in enumerate(FEATURES):
         f = base.copy()
         f[i] += 1.0
-        assert abs(float(p_accept_true(cfg, f)) - p0) > 0.02, name
+        moved = abs(float(p_accept_true(cfg, f)) - p0)
+        assert (moved < 1e-12) if name == "wait_time_s" else (moved > 0.02), name
 
 
 def test_p_true_is_the_acceptance_frequency(cfg, dataset):
@@ -34,17 +58,32 @@ def test_p_true_is_the_acceptance_frequency(cfg, dataset):
         assert abs(sel["accepted"].mean() - sel["p_true"].mean()) < 4 * se + 0.01
 
 
-def test_decisions_only_in_decision_zone_and_intent_share(cfg, dataset):
+def test_training_sessions_span_the_study_conditions(cfg, dataset):
     traj, dec = (t.to_pandas() for t in dataset)
     assert len(dec) >= 3000
     rows = traj.merge(dec[["session", "t"]], on=["session", "t"])
     assert len(rows) == len(dec)
+    # decisions from up to approach_max before the crosswalk on, while walking and while standing
+    assert rows["x"].between(-cfg.synth.approach_max, cfg.road.decision_zone_end).all()
+    assert (rows["x"] < cfg.road.decision_zone_start).mean() > 0.1
+    assert 0.2 < (dec["speed_mps"] > 0.3).mean() < 0.45
+    # standing 0.3-2.2 m from the curb, a few on the road; every pedestrian means to cross
+    curb = dec["curb_distance_m"]
+    assert curb.quantile(0.05) < 0.45 and curb.quantile(0.95) > 1.5 and (curb < 0).any()
+    assert traj.groupby("session")["intent"].first().all()
+    # dense traffic: offered gaps with a median near 3 s, and waits that reach minutes
+    assert 2.3 < dec["gap_s"].median() < 3.1 and dec["wait_time_s"].max() > 60
+
+
+def test_table2_sessions_keep_the_simulation_sidewalk(cfg):
+    traj, dec = (t.to_pandas() for t in synthesize(cfg, 300, 7, conditions="table2"))
+    rows = traj.merge(dec[["session", "t"]], on=["session", "t"])
     assert rows["x"].between(cfg.road.decision_zone_start, cfg.road.decision_zone_end).all()
     intent = traj.groupby("session")["intent"].first()
-    assert abs(intent.mean() - 0.8) < 0.03
-    # pedestrians without intent never cross
+    assert abs(intent.mean() - 0.8) < 0.07
     no_intent = traj[~traj["intent"]]
     assert not (no_intent["state"] == State.CROSS).any()
+    assert abs(dec["curb_distance_m"].mean() - (cfg.road.near_curb_y - cfg.road.sidewalk_y)) < 0.05
 
 
 def test_accepting_pedestrian_crosses_at_once(cfg):

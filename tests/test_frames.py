@@ -39,7 +39,9 @@ def test_far_side_pedestrians_have_both_lanes_to_clear(cfg):
     from bmpc.pedestrian.behaviour import critical_gap_mean
 
     f = np.array([5.0, 0.0, 0.5, 0.0, 1.25])
-    assert float(critical_gap_mean(cfg, f, lanes=2) - critical_gap_mean(cfg, f)) == pytest.approx(cfg.road.lane_width / 1.25)
+    assert float(critical_gap_mean(cfg, f, lanes=2) - critical_gap_mean(cfg, f)) == pytest.approx(
+        cfg.road.lane_width / cfg.pedestrian.walk_speed_nominal
+    )
     assert Frame.of(cfg, "far").lanes_to_clear(cfg) == 2 and Frame.of(cfg).lanes_to_clear(cfg) == 1
 
 

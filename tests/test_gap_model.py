@@ -7,14 +7,16 @@ from sklearn.linear_model import LogisticRegression
 
 from bmpc.errors import InputError
 from bmpc.pedestrian.features import FEATURES
-from bmpc.pedestrian.gap_model import load_model, save_model
+from bmpc.pedestrian.gap_model import load_model, save_model, train
+from bmpc.pedestrian.synth import synthesize
 
 
-def test_meets_targets_against_ground_truth(trained):
+def test_meets_targets_against_the_behaviour(trained):
     _, metrics = trained
-    m, g = metrics["model"], metrics["ground_truth"]
-    assert m["brier"] <= 1.10 * g["brier"]
-    assert m["roc_auc"] >= g["roc_auc"] - 0.03
+    m, b, g = metrics["model"], metrics["behaviour"], metrics["ground_truth"]
+    assert m["brier"] <= 1.10 * b["brier"]
+    assert m["roc_auc"] >= b["roc_auc"] - 0.03
+    assert g["brier"] < m["brier"]  # the ground truth knows each person's offset: no feature model reaches it
     assert len(m["reliability"]) == 10 and sum(b["count"] for b in m["reliability"]) == metrics["n_test"]
 
 
@@ -46,3 +48,19 @@ def test_foreign_and_tampered_files_are_refused(tmp_path):
         load_model(junk)
     with pytest.raises(InputError, match="train-ped"):
         load_model(tmp_path / "missing.skops")
+
+
+def test_predictions_do_not_depend_on_the_split_seed(cfg, dataset):
+    dec = dataset[1].to_pandas()
+    dec = dec[dec["session"] < 500]  # half the default set: the less data, the more a noise weight would show
+    held_out = synthesize(cfg, 150, 1234)[1].to_pandas()[list(FEATURES)].to_numpy()
+    p = np.array([train(dec, seed=s)[0].p_accept(held_out) for s in range(5)])
+    corr = np.corrcoef(p)
+    assert corr.min() >= 0.95, corr
+
+
+def test_a_feature_that_barely_varies_is_refused(dataset):
+    dec = dataset[1].to_pandas()
+    dec["curb_distance_m"] = 0.5 + 0.03 * np.random.default_rng(0).standard_normal(len(dec))  # the old sidewalk
+    with pytest.raises(InputError, match=r"'curb_distance_m' barely varies \(SD 0.0299 m < 0.05 m\)"):
+        train(dec)

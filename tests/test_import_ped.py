@@ -8,22 +8,55 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from bmpc.pedestrian.datasets import VR_COLUMNS, import_vr_gapwise
+from bmpc.pedestrian.datasets import import_vr_gapwise
 from bmpc.pedestrian.gap_model import splits, train
 from tests.conftest import assert_user_error, run_cli
 
-COLUMNS = ["SubjectID", "ScenarioID", "Crossing ID", "Crossing Decision", *VR_COLUMNS.values(), "GapDuration", "Gaze ratio"]
+SUB = ["", "", "", "", ""]  # the five unlabelled sub-columns after a six-way feature
+COLUMNS = [
+    "SubjectID",
+    "ScenarioID",
+    "Crossing ID",
+    "Crossing Decision",
+    "WCExpectedGapStartGap",
+    "Cumulative Wait time",
+    "Pedestrian distance to curb",
+    *SUB,
+    "Pedestrian distance to CW",
+    *SUB,
+    "Pedestrian Speed Start Gap",
+    "ActualGap",
+    "Same Lane Vehicle Speed",
+    "GapDuration",
+    "Gaze ratio",
+]
 
 
-def _row(subject, scenario, crossing, decision, gap, wait=0.0, curb=0.5, cw=-0.4, speed=1.1, actual=None, v=12.0):
+def _six(start):
+    """mean over the gap, SD, at the gap's start, at its end, first 1.5 s, last 1.5 s: all different."""
+    return [start - 0.7, 0.05, start, start - 1.9, start + 0.2, start - 1.1]
+
+
+def _row(subject, scenario, crossing, decision, gap, wait=0.0, curb=0.5, along=0.4, speed=1.1, actual=None, v=12.0):
+    """One gap: ``wait`` is the cumulative wait at the gap's end, ``curb`` and ``along`` (the
+    distance along the road; its sign the side) at the gap's start; the crosswalk distance is 2-D."""
     actual = gap if actual is None else actual
-    return [subject, scenario, crossing, decision, gap, wait, curb, cw, speed, actual, v, actual, 0.3]
+    cw = float(np.copysign(np.hypot(along, max(curb, 0.0)), along))
+    return [subject, scenario, crossing, decision, gap, wait, *_six(curb), *_six(cw), speed, actual, v, actual, 0.3]
 
 
 def _workbook(path, rows, sheet="FullData", columns=COLUMNS):
-    with pd.ExcelWriter(path, engine="openpyxl") as xl:
-        pd.DataFrame(rows, columns=columns).to_excel(xl, sheet_name=sheet, index=False)
-        pd.DataFrame({"results": [1, 2]}).to_excel(xl, sheet_name="Results", index=False)  # ignored
+    """The workbook as openpyxl writes it: one header row, blank above the sub-columns."""
+    import openpyxl
+
+    book = openpyxl.Workbook()
+    ws = book.active
+    ws.title = sheet
+    ws.append([c or None for c in columns])
+    for r in rows:
+        ws.append(r)
+    book.create_sheet("Results").append(["results", 1, 2])  # ignored
+    book.save(path)
     return path
 
 
@@ -47,7 +80,7 @@ def test_workbook_gives_exactly_the_expected_parquet(tmp_path):
             "session": np.array([0, 0, 0, 1, 2, 2], dtype=np.int32),
             "group": np.array([1, 1, 1, 1, 2, 2], dtype=np.int64),
             "gap_s": [2.5, 3.0, 6.2, 7.5, 1.8, 5.1],
-            "wait_time_s": [0.0, 2.1, 5.0, 0.0, 0.0, 3.2],
+            "wait_time_s": [0.0, 0.0, 2.1, 0.0, 0.0, 0.0],  # the previous gap's cumulative wait
             "curb_distance_m": [0.6, 0.4, -0.2, 0.5, 0.7, 0.2],
             "crosswalk_distance_m": [0.5, 0.3, 0.1, 1.5, 1.0, 0.0],
             "speed_mps": [1.2, 0.0, 0.4, 1.3, 1.0, 0.2],
@@ -56,12 +89,14 @@ def test_workbook_gives_exactly_the_expected_parquet(tmp_path):
             "accepted": [False, False, True, True, False, True],
         }
     )
-    pd.testing.assert_frame_equal(got, expected)
+    pd.testing.assert_frame_equal(got, expected, atol=1e-12)
     assert "p_true" not in got.columns
     source = json.loads((tmp_path / "vr" / "source.json").read_text())
     assert source["rows"] == 6 and source["crossings"] == 3 and source["subjects"] == 2 and source["scenarios"] == 2
     assert source["decision_codes"] == {"0": 2, "1": 1, "2": 3} and source["sheet"] == "FullData"
     assert len(source["sha256"]) == 64 and source["file"] == "book.xlsx"
+    assert "sub-column 3 of 6: at the gap's start" in source["columns"]["curb_distance_m"]
+    assert "sub-column 3 of 6" in source["columns"]["crosswalk_distance_m"] and "previous gap" in source["columns"]["wait_time_s"]
 
 
 def _study(rng, subjects=14, scenarios=2, crossings=3):
@@ -74,7 +109,9 @@ def _study(rng, subjects=14, scenarios=2, crossings=3):
                 while True:
                     gap = float(rng.uniform(1, 9))
                     take = rng.random() < 1 / (1 + np.exp(-(gap - 4.5)))
-                    rows.append(_row(s, sc, c, 2 if take else int(rng.integers(0, 2)), gap, wait, 0.5, float(rng.normal()), 1.0))
+                    curb = float(rng.uniform(0.3, 2.0))
+                    code = 2 if take else int(rng.integers(0, 2))
+                    rows.append(_row(s, sc, c, code, gap, wait, curb, float(rng.normal()), float(rng.uniform(0, 1.5))))
                     wait += gap
                     if take:
                         break
@@ -137,7 +174,8 @@ def test_bad_workbooks(tmp_path, case, words):
     if case == "sheet":
         _workbook(path, SMALL, sheet="Data")
     elif case == "column":
-        _workbook(path, [r[:8] + r[9:] for r in SMALL], columns=[c for c in COLUMNS if c != "Pedestrian Speed Start Gap"])
+        i = COLUMNS.index("Pedestrian Speed Start Gap")
+        _workbook(path, [r[:i] + r[i + 1 :] for r in SMALL], columns=[c for c in COLUMNS if c != "Pedestrian Speed Start Gap"])
     elif case == "cell":
         rows = [list(r) for r in SMALL]
         rows[1][5] = "n/a"

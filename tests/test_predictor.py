@@ -9,7 +9,7 @@ from bmpc.pedestrian.synth import synthesize
 
 @pytest.fixture(scope="module")
 def summary(cfg, model):
-    traj, _ = synthesize(cfg, 200, 1007)  # held out: training uses seed 7
+    traj, _ = synthesize(cfg, 200, 1007, conditions="table2")  # held out: training uses seed 7
     per, _ = evaluate_sessions(cfg, model, traj.to_pandas(), np.random.default_rng(1007))
     return summarize(per).set_index("horizon_s")
 

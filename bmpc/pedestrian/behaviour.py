@@ -3,34 +3,40 @@
 Motion. Each pedestrian has a walking speed s ~ U(1, 1.5) m/s (Table II), an intent to cross
 (probability 0.8) and a spot x_w ~ U(-0.75, 0.25) m where, undecided, they stop to wait. Every
 state moves at constant velocity plus white Gaussian velocity noise (Section III-B):
-Approach (q1) walks +x at s along the near sidewalk; Wait (q2) stands; Cross (q3) walks +y at s
-from where the gap was accepted to the far sidewalk; Walk away (q4) walks +x at s. A pedestrian
-without intent walks straight past the crosswalk.
+Approach (q1) walks at s toward the standing spot (along the sidewalk, +x, for the simulated
+pedestrians); Wait (q2) stands; Cross (q3) walks +y at s from where the gap was accepted to the far
+sidewalk; Walk away (q4) walks +x at s. A pedestrian without intent walks straight past the
+crosswalk. Training sessions in the VR study's conditions (``synth``) vary where people appear and
+stand, slow down before they stop and sway while they stand.
 
 Gap acceptance (Assumptions 1-3). A pedestrian with intent decides only when a gap starts while
-they are inside the decision zone (x in [-3, 1] m, not yet crossing), and holds the decision for
-that gap: accept -> Cross at once; reject -> keep approaching to x_w (or stop, if past it) and
-wait for the next gap. Reaching x_w undecided -> Wait.
+they are inside the decision zone (x in [-3, 1] m, not yet crossing; from farther away in the study
+sessions), and holds the decision for that gap: accept -> Cross at once; reject -> keep approaching
+to x_w (or stop, if past it) and wait for the next gap. Reaching x_w undecided -> Wait.
 
-The decision is a random-utility model: a critical gap is drawn afresh at every decision,
-t_c ~ Normal(mu(f), sigma^2), and the gap g is accepted iff g > t_c, so the exact acceptance
-probability given the five Table I features f is p_true = Phi((g - mu(f)) / sigma). mu follows the
-HCM critical headway t_c = L / S_p + t_s with L the distance to clear the AV lane (curb distance +
-lane width + 0.5 m) and S_p = 1.25 m/s, shortened for a pedestrian already walking (rolling start,
-0.5 s per m/s of the Table I speed) and by impatience (up to 1.2 s, time scale 8 s of waiting),
-and lengthened by 0.25 s per metre from the crosswalk centre:
+The decision is a random-utility model with people who differ: each person has an offset
+u ~ Normal(0, person_sd^2) of their critical gap; at every decision a critical gap is drawn afresh,
+t_c ~ Normal(mu(f) + u, sigma^2), and the gap g is accepted iff g > t_c. mu keeps the form of the
+HCM critical headway t_c = L / S_p + t_s with L the distance to clear the AV lane (curb distance,
+0 on the road, + lane width + 0.5 m), shortened for a pedestrian already walking (rolling start)
+and lengthened per metre from the crosswalk centre:
 
-    mu = L / S_p + t_s - 0.5 speed - 1.2 (1 - exp(-wait / 8)) + 0.25 |x|.
+    mu = L / S_p + t_s - rolling_gain speed + crosswalk_penalty |x| + wait_gain wait
+         - impatience (1 - exp(-wait / impatience_tau)).
+
+Calibration (``shared/reference/vr-gap-study.md``): the coefficients of the study's pooled probit
+at decision time, 1/S_p = 0.75 s/m, 0.43 s/m from the crosswalk, 0.52 s per m/s; no term in the
+wait (the study's acceptance does not rise with waiting: long waits belong to cautious people, which
+the per-person offset reproduces); person_sd = 0.62 s, the study's between-subject SD; sigma and
+t_s chosen (``bmpc study-check``) so that the synthesized sessions' acceptance per gap bin follows
+the study's. So p_true = Phi((g - mu(f) - u) / sigma) is exact for one person, and
+Phi((g - mu(f)) / sqrt(sigma^2 + person_sd^2)) (``p_accept_true`` without an offset) is the
+behaviour given the five Table I features alone.
 
 Frames. All of the above is in the pedestrian's own frame (``bmpc.frame``): a pedestrian who
 walks toward -x, or starts on the far sidewalk, is this one mirrored. Gaps are measured in the
 world (the AVs always drive toward -x). A far-side pedestrian has the other lanes to cross before
 the AV lane, so their L covers ``Frame.lanes_to_clear`` lanes.
-
-Calibration: with t_s = 1.025 s, a pedestrian walking at 1.25 m/s, 0.5 m from the curb at the
-crosswalk centre who has not waited has t_c ~ N(4.0 s, 2.5 s^2): the mean and variance of the
-pedestrian gaps reported by Feliciani et al. (2017). No hidden per-person trait enters the
-decision, so p_true is the best that any model of these five features can do.
 """
 
 from __future__ import annotations
@@ -49,7 +55,7 @@ from bmpc.pedestrian.states import State
 
 def critical_gap_mean(cfg: Config, features: np.ndarray, lanes: int = 1) -> np.ndarray:
     """mu(f) [s] for features of shape (..., 5) in ``FEATURES`` order, for a pedestrian who has
-    ``lanes`` lanes to cross until the AV lane is cleared."""
+    ``lanes`` lanes to cross until the AV lane is cleared (a person's own offset not included)."""
     p = cfg.pedestrian
     f = np.asarray(features, dtype=float)
     wait, curb, xdist, speed = f[..., 1], f[..., 2], f[..., 3], f[..., 4]
@@ -59,14 +65,25 @@ def critical_gap_mean(cfg: Config, features: np.ndarray, lanes: int = 1) -> np.n
         + p.startup_time
         - p.rolling_gain * speed
         - p.impatience * (1.0 - np.exp(-wait / p.impatience_tau))
+        + p.wait_gain * wait
         + p.crosswalk_penalty * xdist
     )
 
 
-def p_accept_true(cfg: Config, features: np.ndarray, lanes: int = 1) -> np.ndarray:
-    """The exact probability that a gap is accepted given its Table I features."""
+def population_sd(cfg: Config) -> float:
+    """SD of the critical gap over people and draws: within-person and between-person combined [s]."""
+    return float(np.hypot(cfg.pedestrian.critical_gap_sd, cfg.pedestrian.person_sd))
+
+
+def p_accept_true(cfg: Config, features: np.ndarray, lanes: int = 1, offset: float | None = None) -> np.ndarray:
+    """P(gap accepted) given its Table I features: for one person with critical-gap ``offset``
+    (exact), or, with ``offset`` None, for someone drawn from the population (the offset
+    marginalised: sigma = ``population_sd``)."""
     f = np.asarray(features, dtype=float)
-    return ndtr((f[..., 0] - critical_gap_mean(cfg, f, lanes)) / cfg.pedestrian.critical_gap_sd)
+    mu = critical_gap_mean(cfg, f, lanes)
+    if offset is None:
+        return ndtr((f[..., 0] - mu) / population_sd(cfg))
+    return ndtr((f[..., 0] - mu - offset) / cfg.pedestrian.critical_gap_sd)
 
 
 @dataclass(frozen=True)
@@ -74,22 +91,47 @@ class Traits:
     speed: float  # [m/s]
     intent: bool
     wait_x: float  # [m]
+    gap_offset: float = 0.0  # [s] this person's critical-gap offset (people differ)
+    start: tuple[float, float] | None = None  # own-frame (x, y) where they appear; None: the sidewalk's start
+    stand_y: float | None = None  # own-frame y of their standing spot; None: where they appear
 
 
 def draw_traits(cfg: Config, rng: np.random.Generator) -> Traits:
+    """A simulated pedestrian: Table II's speed, intent, waiting spot and a critical-gap offset."""
     p = cfg.pedestrian
     return Traits(
         speed=float(rng.uniform(p.speed_min, p.speed_max)),
         intent=bool(rng.random() < p.intent_fraction),
         wait_x=float(rng.uniform(p.wait_x_min, p.wait_x_max)),
+        gap_offset=float(p.person_sd * rng.standard_normal()),
     )
+
+
+def draw_study_traits(cfg: Config, rng: np.random.Generator) -> Traits:
+    """A pedestrian of a training session in the VR study's conditions (``synth.traffic = "study"``):
+    every one intends to cross; they appear ``approach_min``-``approach_max`` m before the
+    crosswalk centre and up to ``lateral_approach_max`` m farther from the curb than their standing
+    spot, which is log-normal in its distance from the curb (or, for ``road_share`` of them, just
+    on the road), and walk straight to it."""
+    p, sy, curb = cfg.pedestrian, cfg.synth, cfg.road.near_curb_y
+    speed = float(rng.uniform(p.speed_min, p.speed_max))
+    wait_x = float(rng.uniform(p.wait_x_min, p.wait_x_max))
+    offset = float(p.person_sd * rng.standard_normal())
+    if rng.random() < sy.road_share:
+        stand = -float(rng.uniform(0.0, 0.3))
+    else:
+        stand = float(min(sy.stand_curb_median * np.exp(sy.stand_curb_spread * rng.standard_normal()), sy.stand_curb_max))
+    x0 = -float(rng.uniform(sy.approach_min, sy.approach_max))
+    c0 = max(stand, 0.05) + float(rng.uniform(0.0, sy.lateral_approach_max))
+    return Traits(speed, True, max(wait_x, x0 + 0.1), offset, (x0, curb - c0), curb - stand)
 
 
 @dataclass(frozen=True)
 class Decision:
     t: float
     features: np.ndarray
-    p_true: float
+    p_true: float  # exact, given this person (their offset included)
+    p_features: float  # given the five features alone (someone drawn from the population)
     accepted: bool
 
 
@@ -106,16 +148,31 @@ class TruePedestrian:
         motion_rng: np.random.Generator,
         decision_rng: np.random.Generator,
         frame: Frame = NEAR,
+        decide_from: float | None = None,
+        wait_sway: float | None = None,
+        slow_down: float = 0.0,
     ):
+        """``decide_from``: the decision zone's start along x (default ``road.decision_zone_start``);
+        ``wait_sway``: the velocity noise while standing, swaying about the spot where they stopped
+        (default: ``pedestrian.motion_noise``, no pull back); ``slow_down``: within this distance
+        of their standing spot they slow down in proportion to it (default 0: full speed to it)."""
         self.cfg = cfg
         self.traits = traits
         self.frame = frame
         self._lanes = frame.lanes_to_clear(cfg)
         self._motion_rng = motion_rng
         self._decision_rng = decision_rng
-        self.x = cfg.road.decision_zone_start - cfg.pedestrian.start_distance
-        self.y = cfg.road.sidewalk_y
-        self.vx, self.vy = traits.speed, 0.0
+        self._zone_start = cfg.road.decision_zone_start if decide_from is None else decide_from
+        self._wait_sway = wait_sway  # None: standing still with the motion noise, no pull back to the spot
+        self._spot: tuple[float, float] | None = None  # where they stopped
+        self._slow_down = slow_down
+        start = traits.start or (cfg.road.decision_zone_start - cfg.pedestrian.start_distance, cfg.road.sidewalk_y)
+        self.x, self.y = start
+        stand_y = self.y if traits.stand_y is None else traits.stand_y
+        dx, dy = (traits.wait_x - self.x, stand_y - self.y) if traits.intent else (1.0, 0.0)
+        norm = float(np.hypot(dx, dy))
+        self._heading = (dx / norm, dy / norm) if norm > 0 and dx > 0 else (1.0, 0.0)  # Approach: toward the standing spot
+        self.vx, self.vy = traits.speed * self._heading[0], traits.speed * self._heading[1]
         self.state = State.APPROACH
         self.wait_start: float | None = None
         self.accepted_gap: float | None = None
@@ -138,7 +195,7 @@ class TruePedestrian:
 
     def in_decision_zone(self) -> bool:
         r = self.cfg.road
-        return r.decision_zone_start <= self.x <= r.decision_zone_end
+        return self._zone_start <= self.x <= r.decision_zone_end
 
     def features(self, t: float, av_x: np.ndarray, av_v: np.ndarray) -> np.ndarray:
         wait = 0.0 if self.wait_start is None else t - self.wait_start
@@ -153,10 +210,11 @@ class TruePedestrian:
         deciding = tr.intent and self.state in (State.APPROACH, State.WAIT) and self.in_decision_zone()
         if gap_started and deciding:
             f = self.features(t, av_x, av_v)
-            mu = float(critical_gap_mean(cfg, f, self._lanes))
+            mu = float(critical_gap_mean(cfg, f, self._lanes)) + tr.gap_offset
             t_c = mu + cfg.pedestrian.critical_gap_sd * self._decision_rng.standard_normal()
             accepted = bool(f[0] > t_c)
-            decision = Decision(t, f, float(p_accept_true(cfg, f, self._lanes)), accepted)
+            p_true = float(p_accept_true(cfg, f, self._lanes, tr.gap_offset))
+            decision = Decision(t, f, p_true, float(p_accept_true(cfg, f, self._lanes)), accepted)
             if accepted:
                 self.state, self.accepted_gap, self.walk_start = State.CROSS, float(f[0]), t
             elif self.x >= tr.wait_x:
@@ -173,19 +231,25 @@ class TruePedestrian:
     def _move(self) -> None:
         cfg, s = self.cfg, self.traits.speed
         road = cfg.road
+        noise_sd = cfg.pedestrian.motion_noise
         if self.state == State.APPROACH:
-            vx, vy = s, 0.0
+            if self._slow_down > 0 and self.traits.intent:
+                s *= min(1.0, max((self.traits.wait_x - self.x) / (self._heading[0] * self._slow_down), 0.1))
+            vx, vy = s * self._heading[0], s * self._heading[1]
             if not self.traits.intent and self.x > road.decision_zone_end:
                 self.state = State.WALK_AWAY
         elif self.state == State.WAIT:
             vx, vy = 0.0, 0.0
+            if self._wait_sway is not None:  # sway about the spot where they stopped
+                self._spot = self._spot or (self.x, self.y)
+                vx, vy, noise_sd = self._spot[0] - self.x, self._spot[1] - self.y, self._wait_sway
         elif self.state == State.CROSS:
             vx, vy = 0.0, s
             if self.y >= road.far_sidewalk_y:
                 self.state, vx, vy = State.WALK_AWAY, s, 0.0
         else:
             vx, vy = s, 0.0
-        noise = self._motion_rng.normal(0.0, cfg.pedestrian.motion_noise, size=2)
+        noise = self._motion_rng.normal(0.0, noise_sd, size=2)
         self.vx, self.vy = vx + noise[0], vy + noise[1]
         self.x += cfg.dt * self.vx
         self.y += cfg.dt * self.vy

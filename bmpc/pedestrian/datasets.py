@@ -13,13 +13,21 @@ Formats (``FORMATS``):
   (``GapWiseCompiledDataV6_and_results.xlsx`` in ``jskumaar/pedestrianHybridModel``, sheet
   ``FullData``, one row per gap). ``Crossing Decision`` 2 = crossed in this gap (accepted);
   0 = did not; 1 = did not either (``GapDuration`` equals ``ActualGap`` in those rows, as in the
-  0 rows), so 1 is read as not accepted. Features: ``WCExpectedGapStartGap`` (the gap from the
-  approaching vehicle's speed and distance when the previous vehicle passed: the paper's gap),
-  ``Cumulative Wait time``, ``Pedestrian distance to curb`` (negative on the road, as ours),
-  ``|Pedestrian distance to CW|``, ``Pedestrian Speed Start Gap``; also ``ActualGap`` and ``Same
-  Lane Vehicle Speed``, kept as ``actual_gap_s`` and ``vehicle_speed_mps``. A crossing is
-  (``SubjectID``, ``ScenarioID``, ``Crossing ID``); the group is ``SubjectID``. Other columns and
-  sheets are ignored.
+  0 rows), so 1 is read as not accepted. Every feature is read as the pedestrian knew it when the
+  gap started (decision time): ``WCExpectedGapStartGap`` (the gap from the approaching vehicle's
+  speed and distance when the previous vehicle passed: the paper's gap); the wait at the gap's
+  start, which is the *previous* gap's ``Cumulative Wait time`` in the same crossing (that column
+  runs to the gap's end), 0 for a crossing's first gap; ``Pedestrian distance to curb`` and
+  ``Pedestrian distance to CW``, each the first of six sub-columns (mean over the gap, SD, at the
+  gap's start, at its end, first 1.5 s, last 1.5 s), read from the third (``VR_SUBCOLUMN``: the
+  mean leaks the outcome, since an accepted gap includes stepping onto the road); ``Pedestrian
+  Speed Start Gap``. The study's crosswalk distance is 2-D (it includes the curb offset); bmpc's
+  feature is the distance along the road, so it is converted on import,
+  sqrt(max(d^2 - max(curb, 0)^2, 0)) (``study.along_road``). Also ``ActualGap`` and ``Same Lane
+  Vehicle Speed``, kept as ``actual_gap_s`` and ``vehicle_speed_mps``. A crossing is
+  (``SubjectID``, ``ScenarioID``, ``Crossing ID``), its gaps in the sheet's order; the group is
+  ``SubjectID``. Other columns and sheets are ignored; ``source.json`` names the column and
+  sub-column of every feature.
 
 The workbook carries no licence: bmpc ships no copy of it; a user downloads it and imports it.
 """
@@ -40,6 +48,7 @@ import pyarrow.parquet as pq
 from bmpc.errors import InputError
 from bmpc.io import atomic_path
 from bmpc.pedestrian.features import FEATURES
+from bmpc.pedestrian.study import along_road
 
 SOURCE_FILE = "source.json"
 VR_SHEET = "FullData"
@@ -55,6 +64,9 @@ VR_COLUMNS = {  # schema column <- workbook column
     "actual_gap_s": "ActualGap",
     "vehicle_speed_mps": "Same Lane Vehicle Speed",
 }
+VR_SUBCOLUMNS = ("mean over the gap", "SD over the gap", "at the gap's start", "at the gap's end", "first 1.5 s", "last 1.5 s")
+VR_SUBCOLUMN = 2  # 0-based: "at the gap's start", the value known when the pedestrian decides
+VR_SPLIT = ("curb_distance_m", "crosswalk_distance_m")  # the features with six sub-columns
 
 
 def _read_sheet(path: Path, sheet: str) -> pd.DataFrame:
@@ -107,9 +119,23 @@ def import_vr_gapwise(path: Path) -> tuple[pd.DataFrame, dict]:
     subject = df["SubjectID"]
     group = subject.astype(np.int64) if pd.api.types.is_integer_dtype(subject) else subject.astype(str)
     out = pd.DataFrame({"session": session, "group": group.to_numpy()})
+    read_from: dict[str, str] = {}
     for name, column in VR_COLUMNS.items():
-        out[name] = _numeric(path, VR_SHEET, df, column)
-    out["crosswalk_distance_m"] = np.abs(out["crosswalk_distance_m"])
+        source_column = column
+        if name in VR_SPLIT:
+            first = df.columns.get_loc(column)
+            if not isinstance(first, int) or first + len(VR_SUBCOLUMNS) > len(df.columns):
+                raise InputError(f"{path}: sheet {VR_SHEET!r}: column {column!r} must be the first of {len(VR_SUBCOLUMNS)} sub-columns")
+            source_column = df.columns[first + VR_SUBCOLUMN]
+            read_from[name] = f"{column} [sub-column {VR_SUBCOLUMN + 1} of {len(VR_SUBCOLUMNS)}: {VR_SUBCOLUMNS[VR_SUBCOLUMN]}]"
+        out[name] = _numeric(path, VR_SHEET, df, source_column)
+    # The wait when the gap started: the previous gap's cumulative wait in the same crossing.
+    cumulative = out["wait_time_s"].to_numpy()
+    previous = pd.Series(cumulative).groupby(session).shift(1).fillna(0.0).to_numpy()
+    out["wait_time_s"] = previous
+    read_from["wait_time_s"] = f"{VR_COLUMNS['wait_time_s']} of the crossing's previous gap (0 for its first): the wait at this gap's start"
+    out["crosswalk_distance_m"] = along_road(np.abs(out["crosswalk_distance_m"].to_numpy()), out["curb_distance_m"].to_numpy())
+    read_from["crosswalk_distance_m"] += ", 2-D, converted to the distance along the road: sqrt(max(d^2 - max(curb, 0)^2, 0))"
     out["accepted"] = accepted
     codes = pd.Series(decision.astype(int)).value_counts().sort_index()
     source = {
@@ -123,7 +149,8 @@ def import_vr_gapwise(path: Path) -> tuple[pd.DataFrame, dict]:
         "scenarios": int(df["ScenarioID"].nunique()),
         "decision_codes": {str(k): int(v) for k, v in codes.items()},
         "decision_mapping": {"2": "accepted (crossed in this gap)", "0": "not accepted", "1": "not accepted (did not cross either)"},
-        "columns": VR_COLUMNS | {"crosswalk_distance_m": f"|{VR_COLUMNS['crosswalk_distance_m']}|", "group": "SubjectID"},
+        "columns": VR_COLUMNS | read_from | {"group": "SubjectID"},
+        "decision_time": "every feature as known when the gap started",
     }
     return out, source
 

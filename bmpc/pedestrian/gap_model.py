@@ -171,6 +171,28 @@ def acceptance_bins(
     return out
 
 
+MIN_SPREAD: dict[str, tuple[float, str]] = {  # below this SD a feature cannot be learned, only its noise
+    "gap_s": (0.1, "s"),
+    "wait_time_s": (0.1, "s"),
+    "curb_distance_m": (0.05, "m"),
+    "crosswalk_distance_m": (0.05, "m"),
+    "speed_mps": (0.02, "m/s"),
+}
+
+
+def check_spread(decisions: pd.DataFrame) -> None:
+    """Refuse training data in which a feature barely varies: its weight would be fitted to noise
+    (bmpc's old synthesized curb distance, 0.50 +- 0.03 m, took either sign with the split seed and
+    decided the model on real data that lies far outside that range)."""
+    for name, (least, unit) in MIN_SPREAD.items():
+        sd = float(np.std(decisions[name].to_numpy(dtype=float)))
+        if sd < least:
+            raise InputError(
+                f"gap_decisions: feature {name!r} barely varies (SD {sd:.3g} {unit} < {least:g} {unit}): "
+                "a model would learn its noise; synthesize data in which it varies (e.g. synth.traffic = 'study')"
+            )
+
+
 def splits(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tuple[np.ndarray, np.ndarray, list]:
     """(train rows, held-out rows, the grouped 5 folds of the train rows as (fit, validate) rows):
     no group is in two of them."""
@@ -187,11 +209,15 @@ def splits(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tu
 def train(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tuple[GapModel, dict[str, Any]]:
     """Fit on all but a held-out share of the groups; return the model and the metrics dict.
 
-    Without ``p_true`` (real data) ``metrics["ground_truth"]`` is None and ``metrics["note"]`` says so."""
+    Synthesized data is also scored by its ground truth: ``metrics["ground_truth"]`` (``p_true``,
+    which knows each person's offset: no model of the features can reach it) and
+    ``metrics["behaviour"]`` (``p_features``, the behaviour given the five features alone: the
+    model's target). Without them (real data) both are None and ``metrics["note"]`` says so."""
     X = decisions[list(FEATURES)].to_numpy(dtype=float)
     y = decisions["accepted"].to_numpy(dtype=bool)
     if len(np.unique(y)) < 2:
         raise InputError("gap_decisions: 'accepted' must contain both accepted and rejected gaps")
+    check_spread(decisions)
     train_idx, test_idx, folds = splits(decisions, seed, test_size)
     local = {int(i): k for k, i in enumerate(train_idx)}  # GridSearchCV indexes the rows it is given
     cv = [(np.array([local[int(i)] for i in a]), np.array([local[int(i)] for i in b])) for a, b in folds]
@@ -205,6 +231,7 @@ def train(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tup
     metrics = {
         "model": score(y[test_idx], p_model),
         "ground_truth": score(y[test_idx], decisions["p_true"].to_numpy(dtype=float)[test_idx]) if has_truth else None,
+        "behaviour": score(y[test_idx], decisions["p_features"].to_numpy(dtype=float)[test_idx]) if "p_features" in decisions else None,
         "selected": {"kernel": best.get("kernel"), "C": best.get("C"), "gamma": best.get("gamma")},
         "n_train": len(train_idx),
         "n_test": len(test_idx),

@@ -1,9 +1,20 @@
 """Synthesized crossing sessions, the stand-in for the paper's virtual-reality data.
 
 A session is one pedestrian (ground-truth behaviour, ``behaviour``) approaching the crosswalk while
-a stream of AVs (``bmpc.traffic``; moving and leaving by ``bmpc.vehicle``) passes at constant speed: in these sessions the traffic never
-yields. Sampled at 1/dt = 10 Hz. Two parquet files come out (schemas in the README):
-``trajectories.parquet`` (one row per step) and ``gap_decisions.parquet`` (one row per decision).
+a stream of AVs (moving and leaving by ``bmpc.vehicle``) passes at constant speed: in these
+sessions the traffic never yields. Sampled at 1/dt = 10 Hz. The conditions are ``synth.traffic``:
+
+- ``"study"`` (default), the VR study's: gaps drawn from the study's offered gaps
+  (``traffic.StudyTraffic``; half the sessions open with a 4-5.5 s gap while the pedestrian
+  approaches); pedestrians who all mean to cross, appear 2.5-11.5 m before the crosswalk, decide on
+  every gap from there on, walk (slowing down over the last 1.25 m) to a standing spot 0.3-2.2 m
+  from the curb or just on the road (``behaviour.draw_study_traits``), sway while they stand, for
+  up to ``synth.time_cap``. This is what a gap model must see to transfer to real decisions;
+- ``"table2"``: the simulation's (Table II's stream, the sidewalk of "The world",
+  ``sim.time_cap``), which ``eval-ped`` uses to judge the predictor where it is used.
+
+Two parquet files come out (schemas in the README): ``trajectories.parquet`` (one row per step)
+and ``gap_decisions.parquet`` (one row per decision).
 """
 
 from __future__ import annotations
@@ -19,10 +30,10 @@ from rich.progress import track
 from bmpc.config import Config
 from bmpc.errors import InputError
 from bmpc.io import atomic_path
-from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
+from bmpc.pedestrian.behaviour import TruePedestrian, draw_study_traits, draw_traits
 from bmpc.pedestrian.features import FEATURES
 from bmpc.seeding import streams
-from bmpc.traffic import TrafficStream
+from bmpc.traffic import StudyTraffic, TrafficStream
 from bmpc.vehicle import arrived, step_positions
 
 TRAJECTORY_FILE = "trajectories.parquet"
@@ -41,19 +52,32 @@ def _empty_rows() -> dict[str, list]:
 
 
 def _empty_decisions() -> dict[str, list]:
-    return {k: [] for k in ("session", "t", *FEATURES, "accepted", "p_true")}
+    return {k: [] for k in ("session", "t", *FEATURES, "accepted", "p_true", "p_features")}
 
 
-def run_session(cfg: Config, seed: int, index: int, rows: dict[str, list], decisions: dict[str, list]) -> None:
-    """Simulate one session and append its rows to ``rows`` and ``decisions``."""
+def run_session(
+    cfg: Config, seed: int, index: int, rows: dict[str, list], decisions: dict[str, list], conditions: str | None = None
+) -> None:
+    """Simulate one session and append its rows to ``rows`` and ``decisions``; ``conditions``
+    overrides ``synth.traffic``."""
     rng = streams(seed, index)
-    stream = TrafficStream(cfg, rng.traffic)
-    ped = TruePedestrian(cfg, draw_traits(cfg, rng.traits), rng.motion, rng.decision)
+    if (conditions or cfg.synth.traffic) == "study":
+        sy = cfg.synth
+        stream: StudyTraffic | TrafficStream = StudyTraffic(cfg, rng.traffic)
+        traits = draw_study_traits(cfg, rng.traits)
+        ped = TruePedestrian(
+            cfg, traits, rng.motion, rng.decision, decide_from=-sy.approach_max, wait_sway=sy.wait_sway, slow_down=sy.slow_down
+        )
+        time_cap = sy.time_cap
+    else:
+        stream = TrafficStream(cfg, rng.traffic)
+        ped = TruePedestrian(cfg, draw_traits(cfg, rng.traits), rng.motion, rng.decision)
+        time_cap = cfg.sim.time_cap
     ids = [i for i in range(len(stream.initial()))]
     xs = [s.x for s in stream.initial()]
     vs = [s.v for s in stream.initial()]
     next_id = len(ids)
-    n_steps = round(cfg.sim.time_cap / cfg.dt)
+    n_steps = round(time_cap / cfg.dt)
     for k in range(n_steps):
         t = k * cfg.dt
         av_id, av_x, av_v = np.array(ids, dtype=np.int64), np.array(xs), np.array(vs)
@@ -76,6 +100,7 @@ def run_session(cfg: Config, seed: int, index: int, rows: dict[str, list], decis
                 decisions[name].append(float(value))
             decisions["accepted"].append(d.accepted)
             decisions["p_true"].append(d.p_true)
+            decisions["p_features"].append(d.p_features)
         xs = step_positions(cfg.dt, np.array(xs), np.array(vs)).tolist()  # the traffic never yields here
         keep = [i for i, x in enumerate(xs) if not arrived(cfg, x)]
         ids, xs, vs = [ids[i] for i in keep], [xs[i] for i in keep], [vs[i] for i in keep]
@@ -87,14 +112,15 @@ def run_session(cfg: Config, seed: int, index: int, rows: dict[str, list], decis
             next_id += 1
 
 
-def synthesize(cfg: Config, sessions: int, seed: int, progress: bool = False) -> tuple[pa.Table, pa.Table]:
-    """Both tables for ``sessions`` sessions, reproducible from ``seed``."""
+def synthesize(cfg: Config, sessions: int, seed: int, progress: bool = False, conditions: str | None = None) -> tuple[pa.Table, pa.Table]:
+    """Both tables for ``sessions`` sessions, reproducible from ``seed``; ``conditions`` overrides
+    ``synth.traffic``."""
     if sessions < 1:
         raise InputError(f"--sessions must be at least 1, got {sessions}")
     rows, decisions = _empty_rows(), _empty_decisions()
     indices = range(sessions)
     for i in track(indices, description="synthesizing sessions", transient=True) if progress else indices:
-        run_session(cfg, seed, i, rows, decisions)
+        run_session(cfg, seed, i, rows, decisions, conditions)
     traj_schema = pa.schema(
         [
             ("session", pa.int32()),
@@ -113,7 +139,7 @@ def synthesize(cfg: Config, sessions: int, seed: int, progress: bool = False) ->
     dec_schema = pa.schema(
         [("session", pa.int32()), ("t", pa.float64())]
         + [(f, pa.float64()) for f in FEATURES]
-        + [("accepted", pa.bool_()), ("p_true", pa.float64())]
+        + [("accepted", pa.bool_()), ("p_true", pa.float64()), ("p_features", pa.float64())]
     )
     return pa.Table.from_pydict(rows, schema=traj_schema), pa.Table.from_pydict(decisions, schema=dec_schema)
 
