@@ -100,9 +100,12 @@ def compare_scenarios(folders: list[Path]) -> tuple[pd.DataFrame, pd.DataFrame]:
                     "settings": setting,
                     "runs": len(g),
                     "pass": int(g["pass"].sum()),
+                    "pass from moving": int(g["pass_moving"].sum()) if "pass_moving" in g else np.nan,
+                    "pass NCAP-style": int(g["pass_ncap"].sum()) if "pass_ncap" in g else np.nan,
                     "collisions": int(g["collision"].sum()),
                     "close passes": int(g["close_passes"].sum()),
                     "fallbacks": int(g["fallbacks"].sum()),
+                    "emergency brakes": int(g["emergencies"].sum()) if "emergencies" in g else np.nan,
                     "mean time lost [s]": round(float(g["time_lost"].mean()), 2),
                 }
             )

@@ -53,7 +53,7 @@ def _first(times: np.ndarray, default: float = np.nan) -> float:
     return float(times[0]) if len(times) else default
 
 
-EPISODE_FIELDS = ("n_avs", "time_capped", "fallbacks", "av_overlaps", "max_windows", "max_combinations")
+EPISODE_FIELDS = ("n_avs", "time_capped", "fallbacks", "emergencies", "control_steps", "av_overlaps", "max_windows", "max_combinations")
 """Row fields that belong to the episode (the same on every pedestrian's row): count them once per episode."""
 
 
@@ -97,6 +97,8 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
         "time_capped": bool(meta["time_capped"]),
         "collisions": int((mine_ev["kind"] == "collision").sum()) if n_events else 0,
         "fallbacks": int((ev["kind"] == "fallback").sum()) if n_events else 0,
+        "emergencies": int((ev["kind"] == "emergency").sum()) if n_events else 0,  # safety.emergency_brake
+        "control_steps": len(avs),  # one plan per AV and step
         "av_overlaps": int((ev["kind"] == "av_overlap").sum()) if n_events else 0,
         "max_windows": int(avs["windows"].max()) if "windows" in avs and len(avs) else 0,
         "max_combinations": int(avs["combinations"].max()) if "combinations" in avs and len(avs) else 0,

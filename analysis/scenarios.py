@@ -26,9 +26,20 @@ Definitions (every AV and every pedestrian of the run; the worst over them is re
   *stops short* when it halts with its front before the pedestrian's conflict x (less half their
   body); otherwise its *impact speed* is its speed at the first contact (0 if none).
 
-Pass/fail (``criterion = "ideal-braking"``): a run passes when, for every AV and pedestrian, there
-is no collision where ideal braking stops short, and elsewhere any impact is at most
-``impact_margin_mps`` above ideal braking's impact speed.
+- *moving from*: the first time, once observable, that the pedestrian moves toward the road
+  (their true lateral speed toward it above ``MOVING_VY``) or is on it;
+- *emergencies*: interventions of the emergency layer (``safety.emergency_brake``).
+
+Three verdicts per run:
+
+- *strict* (``pass``; ``criterion = "ideal-braking"``): for every AV and pedestrian, no collision
+  where ideal braking from the moment they are observable stops short, and elsewhere any impact at
+  most ``impact_margin_mps`` above ideal braking's impact speed;
+- *from moving* (``pass_moving``): the same with ideal braking from the moment the pedestrian
+  starts moving toward the road (a driver is not asked to stop for someone standing still);
+- *Euro NCAP-style* (``pass_ncap``): the scoring of the AEB pedestrian tests, avoidance required
+  up to 40 km/h, above it an impact speed below 40 km/h (the protocol rewards the reduction; its
+  own geometry is that of the ``ncap-*`` rows, the ``-strict`` rows keep the harder one).
 """
 
 from __future__ import annotations
@@ -93,6 +104,25 @@ def observable_from(cfg: Config, rec: Recording, ped: int) -> float:
     in_zone = (lx >= road.decision_zone_start) & (lx <= road.decision_zone_end)
     t = track["t"].to_numpy()
     hit = t[(off_path | in_zone) & (t >= seen - 1e-9)]
+    return float(hit[0]) if len(hit) else np.nan
+
+
+MOVING_VY = 0.3  # [m/s] toward the road: the pedestrian is moving to cross
+NCAP_AVOID_KMH = 40.0  # Euro NCAP: avoidance required up to this test speed, an impact below it above
+
+
+def moving_from(cfg: Config, rec: Recording, ped: int) -> float:
+    """The first time, once observable, that pedestrian ``ped`` moves toward the road (true lateral
+    speed in their frame above ``MOVING_VY``) or is on it (NaN: never)."""
+    seen = observable_from(cfg, rec, ped)
+    if not np.isfinite(seen):
+        return np.nan
+    info = rec.peds.set_index("ped").loc[ped]
+    fr = Frame.of(cfg, str(info["side"]), int(info["direction"]))
+    track = rec.pedestrian[rec.pedestrian["ped"] == ped]
+    t, ly = track["t"].to_numpy(), fr.y(track["y"].to_numpy())
+    vy = np.gradient(ly, t) if len(t) > 1 else np.zeros_like(ly)
+    hit = t[((vy > MOVING_VY) | (ly > cfg.road.near_curb_y)) & (t >= seen - 1e-9)]
     return float(hit[0]) if len(hit) else np.nan
 
 
@@ -182,16 +212,23 @@ def judge(cfg: Config, rec: Recording, run: Run, av_id: int, ped: int, impact: f
     short, v_ideal = ideal_from(cfg, rec, av_id, ped, t_obs)
     t_seen = crossing_seen(rec, ped)
     short_seen = ideal_from(cfg, rec, av_id, ped, t_seen)[0] if np.isfinite(t_seen) else False
-    # no collision, or not observable while this AV drove: nothing to answer for
+    t_move = moving_from(cfg, rec, ped)
+    short_move, v_move = ideal_from(cfg, rec, av_id, ped, t_move) if np.isfinite(t_move) else (False, np.nan)
+    # no collision, or not observable (not moving) while this AV drove: nothing to answer for
+    margin = run.scenario.impact_margin_mps
     free = not np.isfinite(impact) or np.isnan(v_ideal)
-    ok = free or ((not short) and impact <= v_ideal + run.scenario.impact_margin_mps)
+    ok = free or ((not short) and impact <= v_ideal + margin)
+    ok_move = not np.isfinite(impact) or np.isnan(v_move) or ((not short_move) and impact <= v_move + margin)
     return {
         "observable_t": t_obs,
         "ideal_stops_short": short,
         "ideal_impact": v_ideal,
         "crossing_seen_t": t_seen,
         "stops_short_from_seen": short_seen,
+        "moving_t": t_move,
+        "stops_short_from_moving": short_move,
         "ok": ok,
+        "ok_moving": ok_move,
     }
 
 
@@ -229,13 +266,18 @@ def scenario_row(cfg: Config, rec: Recording, run: Run) -> dict:
             "peak_jerk": float(np.abs(avs["jerk"]).max()),
             "time_lost": float(np.nanmax(free)) if np.isfinite(free).any() else np.nan,
             "fallbacks": int((ev["kind"] == "fallback").sum()) if len(ev) else 0,
+            "emergencies": int((ev["kind"] == "emergency").sum()) if len(ev) else 0,
             "close_passes": int(p["close_pass"].sum()),
             "observable_t": float(j["observable_t"].min()),
             "ideal_stops_short": bool(j["ideal_stops_short"].all()),
             "ideal_impact": float(j["ideal_impact"].max()) if j["ideal_impact"].notna().any() else np.nan,
             "crossing_seen_t": float(j["crossing_seen_t"].min()) if j["crossing_seen_t"].notna().any() else np.nan,
             "stops_short_from_seen": bool(j["stops_short_from_seen"].any()),
+            "moving_t": float(j["moving_t"].min()) if j["moving_t"].notna().any() else np.nan,
+            "stops_short_from_moving": bool(j["stops_short_from_moving"].any()),
             "pass": bool(j["ok"].all()),
+            "pass_moving": bool(j["ok_moving"].all()),
+            "pass_ncap": bool(not len(collisions) or (run.speed_kmh > NCAP_AVOID_KMH and row["impact_speed"] * 3.6 < NCAP_AVOID_KMH)),
             "time_capped": bool(meta["time_capped"]),
         }
     )
@@ -256,7 +298,9 @@ def scenario_table(out_dir: Path) -> pd.DataFrame:
 DISPLAY = {
     "run": "run",
     "controller": "controller",
-    "verdict": "pass",
+    "verdict": "strict",
+    "verdict_moving": "from moving",
+    "verdict_ncap": "NCAP-style",
     "impact": "collision (impact m/s)",
     "min_distance": "min dist [m]",
     "min_ttc": "min TTC [s]",
@@ -265,6 +309,7 @@ DISPLAY = {
     "peak_jerk": "peak |jerk| [m/s³]",
     "time_lost": "time lost [s]",
     "fallbacks": "fallbacks",
+    "emergencies": "emergency brakes",
     "close_passes": "close passes",
     "ideal": "ideal braking",
 }
@@ -272,7 +317,8 @@ DISPLAY = {
 
 def display(table: pd.DataFrame) -> pd.DataFrame:
     t = table.copy()
-    t["verdict"] = np.where(t["pass"], "pass", "FAIL")
+    for col, key in (("verdict", "pass"), ("verdict_moving", "pass_moving"), ("verdict_ncap", "pass_ncap")):
+        t[col] = np.where(t[key], "pass", "FAIL")
     t["impact"] = [f"yes ({v:.1f})" if c else "no" for c, v in zip(t["collision"], t["impact_speed"], strict=True)]
     t["ideal"] = [
         "stops short" if s else f"hits at {v:.1f} m/s" if v > 0 else "misses"
@@ -284,15 +330,18 @@ def display(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def summary(table: pd.DataFrame) -> pd.DataFrame:
-    """Per controller: runs, passes, collisions, close passes, fallbacks."""
+    """Per controller: runs, passes (each verdict), collisions, close passes, fallbacks, emergency brakes."""
     g = table.groupby("controller", sort=False)
     return pd.DataFrame(
         {
             "runs": g.size(),
             "pass": g["pass"].sum(),
+            "pass from moving": g["pass_moving"].sum(),
+            "pass NCAP-style": g["pass_ncap"].sum(),
             "collisions": g["collision"].sum(),
             "close passes": g["close_passes"].sum(),
             "fallbacks": g["fallbacks"].sum(),
+            "emergency brakes": g["emergencies"].sum(),
             "mean time lost [s]": g["time_lost"].mean().round(2),
         }
     )

@@ -72,8 +72,9 @@ def bootstrap_ci(
     return float(v.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
-def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: float = 2.0) -> pd.DataFrame:
-    """Table III. Rows are per pedestrian; the episode's own counts (``EPISODE_FIELDS``) once per episode."""
+def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: float = 2.0, emergency: bool = False) -> pd.DataFrame:
+    """Table III. Rows are per pedestrian; the episode's own counts (``EPISODE_FIELDS``) once per episode.
+    With ``emergency`` (``safety.emergency_brake``) also the emergency layer's interventions."""
     rows = {}
     for c in CONTROLLERS:
         f = frame[frame["controller"] == c]
@@ -89,6 +90,7 @@ def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: fl
             "collisions": int(f["collisions"].sum()),
             "close passes (within 1 m, above 3 m/s)": int(f["close_passes"].sum()),
             "fallbacks": int(e["fallbacks"].sum()),
+            **(_emergency_rows(e) if emergency else {}),
             "AV-AV overlaps": int(e["av_overlaps"].sum()),
             "most active windows in one step": int(f["max_windows"].max()) if len(f) else 0,
             "most side combinations in one step": int(f["max_combinations"].max()) if len(f) else 0,
@@ -102,6 +104,12 @@ def table3(frame: pd.DataFrame, decisions: pd.DataFrame | None = None, t_min: fl
     out["paper B-MPC"] = [PAPER_III.get(k, (None, None))[0] for k in out.index]
     out["paper baseline"] = [PAPER_III.get(k, (None, None))[1] for k in out.index]
     return out
+
+
+def _emergency_rows(episodes: pd.DataFrame) -> dict[str, float]:
+    n = int(episodes["emergencies"].sum()) if "emergencies" in episodes else 0
+    steps = int(episodes["control_steps"].sum()) if "control_steps" in episodes else 0
+    return {"emergency brakes": n, "emergency brakes per 1,000 control steps": round(1000 * n / steps, 3) if steps else np.nan}
 
 
 def paired(frame: pd.DataFrame, metric: str, mask: pd.Series | None = None) -> pd.DataFrame:

@@ -132,6 +132,11 @@ class MPC:
         1.0, 0, 5, "with crosswalk_right_of_way: protected rectangles on the crosswalk grow by this much across the road [m]"
     )
     pass_margin_s: float = _f(0.0, 0, 10, "beyond the paper: a pass clears a window's rectangles this long before it starts [s]")
+    clearance_everywhere: bool = _switch(
+        False,
+        "beyond the paper: crosswalk_clearance also off the crosswalk, and for a pedestrian now on the road at every row "
+        "(kept until they are that far clear of the AV's path, not only while their centre is on the road)",
+    )
     max_side_combinations: int = _f(16, 1, 1024, "side-fixed: windows are merged until at most this many combinations [-]")
     mi_gap: float = _f(1e-4, 0, 1, "mixed-integer: SCIP limits/gap [-]")
     mi_node_limit: int = _f(1000, 1, 10**9, "mixed-integer: SCIP limits/nodes (bounds its time, not the clock) [-]")
@@ -203,6 +208,19 @@ class Predictor:
         "mode uncertainty growth: 'along' the walking direction (speed_sd_along, speed_sd_cross) or 'isotropic' (speed_sd_along both ways)",
     )
     default_speed: float = _f(1.25, 0.1, 3, "walking speed assumed before any is observed [m/s]")
+    speed_bound: float = _f(1.5, 0.1, 10, "walking speeds seen are clipped to [pedestrian.speed_min, this] (Table II's 1.5) [m/s]")
+    # Beyond the paper (off by default; the careful profile turns them on):
+    road_watch: bool = _switch(
+        False,
+        "an estimate past the curb by 2 measurement SDs, or moving toward the road faster than watch_vy, is crossing at once "
+        "(on or off the crosswalk, whatever the automaton's state; no absorbing Walk away while on the road)",
+    )
+    watch_vy: float = _f(0.5, 0.05, 5, "with road_watch: moving toward the road faster than this is crossing [m/s]")
+    velocity_growth: bool = _switch(False, "the rectangles also grow with the filter's velocity uncertainty")
+    standing_may_go: bool = _switch(
+        False, "a pedestrian waiting in the decision zone mid-gap gets a 'may-go' mode: stepping out now (passable, never right of way)"
+    )
+    go_probability: float = _f(0.05, 0.001, 1, "with standing_may_go: the probability given to that mode [-]")
 
 
 @dataclass(frozen=True)
@@ -219,6 +237,17 @@ class Traffic:
     )
     x_spawn: float = _f(150.0, 10, 1000, "AVs appear here: > 16 m/s x 8 s, so the next AV is seen when a gap starts [m]")
     preroll: bool = _switch(True, "populate the road before t = 0 (false: the first AV spawns at t = 0 on an empty road)")
+
+
+@dataclass(frozen=True)
+class Safety:
+    """The emergency layer beneath both controllers (``bmpc.control.emergency``), beyond the paper."""
+
+    emergency_brake: bool = _switch(
+        False, "hard braking where a pedestrian's measured estimate, at constant velocity, meets the plan sooner than a comfortable stop"
+    )
+    k_sigma: float = _f(2.0, 0, 10, "the estimate's box: mean +- k sd + half the body [-]")
+    speed_sd: float = _f(0.1, 0, 5, "velocity uncertainty added to the filter's (what it cannot have seen yet) [m/s]")
 
 
 @dataclass(frozen=True)
@@ -273,6 +302,7 @@ class Config:
     pedestrian: Pedestrian = field(default_factory=Pedestrian)
     predictor: Predictor = field(default_factory=Predictor)
     traffic: Traffic = field(default_factory=Traffic)
+    safety: Safety = field(default_factory=Safety)
     sim: Sim = field(default_factory=Sim)
     synth: Synth = field(default_factory=Synth)
     view: View = field(default_factory=View)
@@ -413,15 +443,31 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key.strip(), value
 
 
-def load_config(path: Path | str | None = None, overrides: dict[str, Any] | None = None) -> Config:
-    """Defaults, then the TOML file at ``path`` (if given), then dotted ``overrides``."""
-    data: dict[str, Any] = {}
+PROFILES_DIR = Path(__file__).parent / "profiles"
+
+
+def profiles() -> list[str]:
+    """The names of the packaged profiles (``bmpc/profiles/NAME.toml``)."""
+    return sorted(p.stem for p in PROFILES_DIR.glob("*.toml"))
+
+
+def load_profile(name: str) -> dict[str, Any]:
+    """The settings of a packaged profile, e.g. ``careful`` (every key beyond the paper turned on)."""
+    if name not in profiles():
+        raise ConfigError(f"--profile {name!r}: unknown profile (known: {', '.join(profiles())})")
+    return tomllib.loads((PROFILES_DIR / f"{name}.toml").read_text())
+
+
+def load_config(path: Path | str | None = None, overrides: dict[str, Any] | None = None, profile: str | None = None) -> Config:
+    """Defaults, then the packaged ``profile`` (if given), then the TOML file at ``path`` (if
+    given), then dotted ``overrides``."""
+    data: dict[str, Any] = load_profile(profile) if profile else {}
     if path is not None:
         path = Path(path)
         if path.is_dir():
             raise ConfigError(f"config file '{path}' is a folder, not a TOML file")
         try:
-            data = tomllib.loads(path.read_text())
+            data = _merge(data, tomllib.loads(path.read_text()))
         except FileNotFoundError:
             raise ConfigError(f"config file '{path}' does not exist") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

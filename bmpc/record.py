@@ -22,7 +22,7 @@ pedestrian of the episode, 0 the first; ``<id>``: an AV):
 | ``pedestrians/<j>/estimate`` | AnyValues | x, y, vx, vy, state, p_cross, gap_p |
 | ``avs/<id>`` | AnyValues | x v a jerk status controller_state sides cost solve_time_s iterations windows combinations spawn_t arrival_t |
 | ``plots/{speed,accel,solve_time_ms}/<id>`` | Scalars | time series for the viewer |
-| ``events/<kind>`` | TextLog + AnyValues | gap_start decision walk_predicted collision fallback av_overlap: av ped value accepted |
+| ``events/<kind>`` | TextLog + AnyValues | one entity per kind of ``EVENT_KINDS``: av ped value (decision: accepted) |
 
 A pedestrian is logged from their arrival to the end of the episode. ``windows``: active windows of
 the step before merging; ``combinations``: side combinations solved for after merging
@@ -139,9 +139,10 @@ PED_INFO = ("intent", "speed", "side", "direction", "arrival_t", "accepted_gap",
 AVS = "avs"
 PLOTS = "plots"
 EVENTS = "events"
-EVENT_KINDS = ("gap_start", "decision", "walk_predicted", "collision", "fallback", "av_overlap")
-"""value: gap_start the gap model's p; decision the gap [s]; walk_predicted p_cross; collision and
-fallback the AV's speed [m/s]; av_overlap the centre spacing [m]."""
+EVENT_KINDS = ("gap_start", "decision", "walk_predicted", "collision", "fallback", "emergency", "av_overlap")
+"""value: gap_start the gap model's p; decision the gap [s]; walk_predicted p_cross; collision,
+fallback and emergency (the emergency layer's hard braking, its text the reason) the AV's speed
+[m/s]; av_overlap the centre spacing [m]."""
 AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations", "windows", "combinations")
 # Rerun keys AnyValues components by name across entities: the controller's state gets its own name.
 AV_STATE_FIELD = "controller_state"

@@ -71,7 +71,9 @@ def _fmt(v: Any) -> str:
     return str(v).lower() if isinstance(v, bool) else str(v)
 
 
-def settings(base_path: Path | None, base_overrides: dict[str, Any], varies: list[tuple[str, list[Any]]], each: bool) -> list[Setting]:
+def settings(
+    base_path: Path | None, base_overrides: dict[str, Any], varies: list[tuple[str, list[Any]]], each: bool, profile: str | None = None
+) -> list[Setting]:
     """Every setting of the sweep, validated (a bad key or value is an InputError naming --vary)."""
     if each:
         combos: list[dict[str, Any]] = [{}] + [{k: v} for k, values in varies for v in values]
@@ -82,7 +84,7 @@ def settings(base_path: Path | None, base_overrides: dict[str, Any], varies: lis
     seen: set[str] = set()
     for combo in combos:
         try:
-            cfg = load_config(base_path, {**base_overrides, **combo})
+            cfg = load_config(base_path, {**base_overrides, **combo}, profile)
         except ConfigError as exc:
             pairs = ",".join(f"{k}={_fmt(v)}" for k, v in combo.items())
             raise InputError(f"--vary {pairs}: {exc}") from None

@@ -11,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from bmpc.config import Config, ConfigError, load_config, parse_override
+from bmpc.config import Config, ConfigError, load_config, parse_override, profiles
 from bmpc.errors import InputError
 
 app = typer.Typer(
@@ -30,10 +30,18 @@ ConfigOpt = Annotated[
     Path | None, typer.Option("--config", help="TOML file with parameters that override the defaults (README: Configuration).")
 ]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="Override one parameter, e.g. --set mpc.w_speed=0.02 (repeatable).")]
+ProfileOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--profile",
+        help=f"A packaged profile of settings, applied before --config and --set (known: {', '.join(profiles())}; "
+        "careful = every safety option beyond the paper on; README: the careful profile).",
+    ),
+]
 
 
-def _config(config: Path | None, sets: list[str] | None) -> Config:
-    return load_config(config, dict(parse_override(s) for s in sets or []))
+def _config(config: Path | None, sets: list[str] | None, profile: str | None = None) -> Config:
+    return load_config(config, dict(parse_override(s) for s in sets or []), profile)
 
 
 def _controllers(name: str) -> tuple[str, ...]:
@@ -60,11 +68,12 @@ def synth_ped(
     out_dir: Annotated[Path, typer.Option("--out", help="Folder for trajectories.parquet and gap_decisions.parquet.")] = DEFAULT_DATA,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Synthesize pedestrian crossing sessions (10 Hz) and their gap decisions as parquet."""
     from bmpc.pedestrian.synth import write_dataset
 
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, profile)
     n = sessions if sessions is not None else cfg.sim.synth_sessions
     rows, decisions = write_dataset(cfg, out_dir, n, seed, progress=True)
     out.print(f"wrote {out_dir}: {n} sessions, {rows} trajectory rows, {decisions} gap decisions")
@@ -165,6 +174,7 @@ def fit_behaviour_cmd(
     ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Fit the ground-truth behaviour (critical gap: its mean in the features, within-person spread,
     per-person offset SD) to a decisions dataset by maximum likelihood; print estimates with
@@ -173,7 +183,7 @@ def fit_behaviour_cmd(
     from bmpc.io import write_bytes_atomic
     from bmpc.pedestrian.fit import NAMES, fit_behaviour
 
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, profile)
     df = _decisions(data)
     target = out_file if out_file is not None else data / "behaviour.toml"
     with out.status("fitting (maximum likelihood, Gauss-Hermite over the per-person offsets)..."):
@@ -234,6 +244,7 @@ def train_ped(
     seed: Annotated[int, typer.Option(min=0, help="Seed of the held-out split and the SVC.")] = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Train the gap-acceptance SVM with Platt scaling (grouped CV) and write the model, metrics and acceptance.png."""
     from bmpc.analysis.figures import fig_acceptance
@@ -241,7 +252,7 @@ def train_ped(
     from bmpc.pedestrian.gap_model import ACCEPTANCE_FILE, METRICS_FILE, MODEL_FILE, save_model, train
     from bmpc.pedestrian.synth import DECISION_FILE, write_dataset
 
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, profile)
     folder = data if data is not None else DEFAULT_DATA
     if data is None and not (folder / DECISION_FILE).exists():
         out.print(f"no dataset in {folder}; synthesizing the default one first")
@@ -270,6 +281,7 @@ def eval_ped(
     ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Check the hybrid predictor against the ground truth, beside a constant-velocity Kalman filter;
     with --data, score the gap model (and bmpc's synthetic behaviour) on any decisions dataset."""
@@ -280,7 +292,7 @@ def eval_ped(
     from bmpc.pedestrian.gap_model import load_model
     from bmpc.pedestrian.synth import synthesize
 
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, profile)
     gap_model = load_model(model)
     if data is not None:
         _eval_gap_model(cfg, gap_model, data, out_file or DEFAULT_MODELS / "gap_eval.json")
@@ -316,6 +328,7 @@ def simulate_cmd(
     dashboard: Annotated[bool, typer.Option("--dashboard", help="Serve the Dask dashboard (on 127.0.0.1) and print its address.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Simulate the crosswalk with both controllers; one Rerun recording per episode (.rrd)."""
     import os
@@ -325,7 +338,7 @@ def simulate_cmd(
 
     from bmpc.sim.runner import simulate, validate_run
 
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, profile)
     controllers = _controllers(controller)
     run_dir = out_dir if out_dir is not None else Path("runs") / datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     k = workers if workers is not None else (os.cpu_count() or 1)
@@ -395,6 +408,7 @@ def sweep_cmd(
     resume: Annotated[bool, typer.Option("--resume", help="Finish a sweep in --out: only the missing episodes run.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Run the same seeded episodes for every setting of the varied keys; tabulate each claim per setting."""
     import os
@@ -404,8 +418,8 @@ def sweep_cmd(
     from bmpc.sweep import SWEEP_CSV, SWEEP_MD, SWEEP_PNG, parse_vary, run_sweep, settings
 
     overrides = dict(parse_override(s) for s in set_ or [])
-    load_config(config, overrides)  # the base configuration must be valid on its own
-    chosen = settings(config, overrides, parse_vary(vary), each)
+    load_config(config, overrides, profile)  # the base configuration must be valid on its own
+    chosen = settings(config, overrides, parse_vary(vary), each, profile)
     k = workers if workers is not None else (os.cpu_count() or 1)
     columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()]
     with Progress(*columns, console=out, transient=False) as progress:
@@ -454,13 +468,14 @@ def bench_cmd(
     ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Time the predictor, B-MPC (side-fixed, mixed-integer), the baseline and the Clarabel floor per control step."""
     from bmpc.bench import CLASSES, run_bench
     from bmpc.io import write_bytes_atomic
     from bmpc.pedestrian.gap_model import load_model
 
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, profile)
     ks = _pedestrian_counts(pedestrians) if pedestrians is not None else None
     gap_model = load_model(model)
     if ks is not None:
@@ -566,6 +581,7 @@ def scenarios_cmd(
     list_only: Annotated[bool, typer.Option("--list", help="List the library's scenarios and exit.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    profile: ProfileOpt = None,
 ) -> None:
     """Run the scenario library (Euro NCAP-like and behaviour cases) against each controller; print the table."""
     import time
@@ -577,7 +593,7 @@ def scenarios_cmd(
     from bmpc.scenario.spec import LIBRARY, load_library, runs
     from bmpc.sim.scenarios import check_out_dir, run_library
 
-    cfg = _config(config, set_)
+    cfg = _config(config, set_, profile)
     controllers = _controllers(controller)
     path = library if library is not None else LIBRARY
     entries = load_library(cfg, path)
@@ -596,7 +612,8 @@ def scenarios_cmd(
         bar = progress.add_task("scenario runs", total=len(todo) * len(controllers))
         run_library(cfg, gap_model, todo, controllers, out_dir, path.read_text(), seed, lambda *_: progress.advance(bar))
     table = write_tables(out_dir)
-    shown = display(table)[["run", "controller", "pass", "collision (impact m/s)", "min dist [m]", "PET [s]", "close passes"]]
+    columns = ["run", "controller", "strict", "from moving", "NCAP-style", "collision (impact m/s)", "min dist [m]", "close passes"]
+    shown = display(table)[[*columns, "emergency brakes"]]
     print_table(f"Scenarios (every column: {out_dir}/scenarios.md)", list(shown.columns), shown.values.tolist())
     s = summary(table)
     print_table("Summary", ["controller", *s.columns], [[i, *r] for i, r in zip(s.index, s.values.tolist(), strict=True)])

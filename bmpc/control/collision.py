@@ -18,6 +18,10 @@ Two options beyond the paper (off by default, so the defaults are its formulatio
   A pedestrian waiting on the sidewalk has no active rows, so passing them stays allowed. Those
   rectangles also grow across the road by ``mpc.crosswalk_clearance`` (1 m) while on the road
   (``with_clearance``), so the AV passes behind a pedestrian on the crosswalk no closer;
+- ``mpc.clearance_everywhere``: that clearance for every pedestrian on the road, on or off the
+  crosswalk, and, for one on the road now, at every row of their rectangles, so it is kept until
+  they are that far clear of the AV's band, not only while their centre is on the road (works with
+  or without the right of way);
 - ``mpc.pass_margin_s``: "pass" holds from that long before the window's first row
   (``pass_rows``, against the rectangles of those rows): the AV clears the pedestrian's predicted
   x-range at least that long before they are predicted in its band.
@@ -110,7 +114,8 @@ def with_clearance(cfg: Config, obstacles: list[np.ndarray], protected: Sequence
     on the crosswalk is that far clear of its band, and so passes behind them no closer. (Along the
     road the yield line stays: growing it would put an AV that already waits at it inside the
     grown rectangle.) A pedestrian still on the sidewalk is not grown (passing them stays allowed)."""
-    if not cfg.mpc.crosswalk_right_of_way or cfg.mpc.crosswalk_clearance == 0:
+    everywhere = cfg.mpc.clearance_everywhere
+    if not (cfg.mpc.crosswalk_right_of_way or everywhere) or cfg.mpc.crosswalk_clearance == 0:
         return obstacles
     road, c = cfg.road, cfg.mpc.crosswalk_clearance
     lo, hi = road.crosswalk_x
@@ -118,7 +123,9 @@ def with_clearance(cfg: Config, obstacles: list[np.ndarray], protected: Sequence
     out = []
     for r, p in zip(obstacles, protected, strict=True):
         centre_y = (r[:, 2] + r[:, 3]) / 2
-        on = (r[:, 1] >= lo) & (r[:, 0] <= hi) & (centre_y >= road.near_curb_y) & (centre_y <= road.far_curb_y)
+        on_road = (centre_y >= road.near_curb_y) & (centre_y <= road.far_curb_y)
+        # everywhere: on or off the crosswalk, and a pedestrian on the road now keeps it at every row
+        on = on_road | on_road[0] if everywhere else (r[:, 1] >= lo) & (r[:, 0] <= hi) & on_road
         out.append(r + np.where(on[:, None], grow, 0.0) if p and on.any() else r)
     return out
 

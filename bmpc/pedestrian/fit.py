@@ -2,8 +2,9 @@
 
 The behaviour (``bmpc.pedestrian.behaviour``) accepts a gap g iff g > t_c with
 t_c = mu(f) + u + sigma e, e ~ N(0, 1) drawn at every decision and u ~ N(0, tau^2) one offset per
-person (the ``group`` column; without it every decision is its own person and tau is not
-identified, so it is fixed at 0). The mean is linear in the Table I features,
+person (the ``group`` column, e.g. the subject; without it the ``session``, which is one person in
+synthesized data; without either every decision is its own person and tau, not identified, is
+fixed at 0). The mean is linear in the Table I features,
 
     mu = b0 + b_curb max(curb, 0) + b_cw |x| - b_speed speed + b_wait wait,
 
@@ -120,8 +121,9 @@ def fit_behaviour(decisions: pd.DataFrame) -> Fit:
     if len(decisions) < 50:
         raise InputError(f"gap_decisions: need at least 50 decisions to fit the behaviour, got {len(decisions)}")
     gap, X = _design(decisions)
-    random_offset = "group" in decisions.columns
-    groups = decisions["group"].to_numpy() if random_offset else np.arange(len(decisions))
+    column = "group" if "group" in decisions.columns else "session" if "session" in decisions.columns else None
+    random_offset = column is not None  # one person per group (real data) or per session (synthesized)
+    groups = decisions[column].to_numpy() if column is not None else np.arange(len(decisions))
     n_groups = len(pd.unique(groups))
     if random_offset and n_groups < 5:
         raise InputError(f"gap_decisions: need at least 5 groups (people) to fit their spread, got {n_groups}")

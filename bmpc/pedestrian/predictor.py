@@ -122,7 +122,7 @@ def rectangles(cfg: Config, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
 class Mode:
     """One branch of the automaton over the horizon; arrays have one row per step k = 0..N-1."""
 
-    name: str  # "keep", "cross-now" or "cross-gap-<i>"
+    name: str  # "keep", "cross-now", "may-go" (predictor.standing_may_go) or "cross-gap-<i>"
     probability: float
     states: np.ndarray  # (N,) int, State values
     mean: np.ndarray  # (N, 2) [m]
@@ -132,8 +132,10 @@ class Mode:
     @property
     def on_course(self) -> bool:
         """The pedestrian's present course (keep, or crossing into the gap open now), not a crossing
-        at a gap some AV has yet to open by passing them (``mpc.crosswalk_right_of_way`` protects these)."""
-        return not self.name.startswith("cross-gap")
+        at a gap some AV has yet to open by passing them, nor the step out a waiting pedestrian may
+        take at any moment (``mpc.crosswalk_right_of_way`` protects these; the AV must keep a way to
+        stop for, or to pass ahead of, the others)."""
+        return not self.name.startswith("cross-gap") and self.name != "may-go"
 
 
 @dataclass(frozen=True)
@@ -146,6 +148,7 @@ class Prediction:
     gap_p: float  # probability evaluated at the start of the current gap (nan if none)
     gap_started: bool  # a gap started in the decision zone at this step
     modes: tuple[Mode, ...]
+    variances: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # the filter's var x, y, vx, vy (any frame)
 
     def retained(self, rule: PredictorConfig) -> tuple[Mode, ...]:
         """The modes that become obstacles under ``rule`` (see the module docstring), in mode order."""
@@ -185,11 +188,17 @@ class Predictor:
         self._speed = SpeedWindow(cfg)
         self._gap_p = float("nan")
         self._gap_t: float | None = None
+        self._cross_speed = self._walk_speed
+        self._may_go = False
 
     # -- estimation ---------------------------------------------------------------------------
     def _estimate_state(self, pos: np.ndarray, vel: np.ndarray) -> State:
         cfg, p = self.cfg, self.cfg.predictor
         road = cfg.road
+        if p.road_watch and pos[1] < road.far_curb_y:  # what is on the road, whatever the automaton says
+            off_sidewalk = pos[1] > road.near_curb_y + 2 * p.measurement_sd
+            if off_sidewalk or vel[1] > p.watch_vy:
+                return State.CROSS
         if self.state == State.WALK_AWAY:
             return State.WALK_AWAY
         if pos[1] > road.far_curb_y or (self.state != State.CROSS and pos[0] > road.decision_zone_end):
@@ -228,9 +237,12 @@ class Predictor:
         speed = self._speed.speed()
         ped = cfg.pedestrian
         if self.state == State.APPROACH and speed >= 0.8 * ped.speed_min:
-            self._walk_speed = float(np.clip(speed, ped.speed_min, ped.speed_max))
+            self._walk_speed = float(np.clip(speed, ped.speed_min, cfg.predictor.speed_bound))
             self._slowing = True  # has walked: from now on a drop in speed means stopping
         wait = 0.0 if self._wait_start is None else t - self._wait_start
+        self._cross_speed = self._walk_speed
+        if cfg.predictor.road_watch and self.state == State.CROSS:  # a runner crosses at the speed seen
+            self._cross_speed = float(np.clip(max(self._walk_speed, vel[1]), ped.speed_min, cfg.predictor.speed_bound))
 
         gap_started = self._gaps.update(av_ids, av_x, fr.x(pos[0])) and self._deciding(self.state, pos[0])
         if gap_started:
@@ -243,13 +255,15 @@ class Predictor:
         p_now = 0.0
         if self._gap_t is not None and t - self._gap_t <= cfg.predictor.commit_time + 1e-9:
             p_now = self._gap_p
+        self._may_go = cfg.predictor.standing_may_go and self.state == State.WAIT and self._deciding(self.state, pos[0])
         modes = self._propagate(pos, vel, wait, p_now, av_x, av_v)
         p_cross = float(sum(m.probability for m in modes if m.name != "keep"))
         if fr.mirrored_x or fr.mirrored_y:
             pos, vel = fr.point(pos), fr.velocity(vel)
             modes = tuple(Mode(m.name, m.probability, m.states, fr.point(m.mean), fr.cov(m.cov), fr.rects(m.rects)) for m in modes)
         gap_p = self._gap_p if self._gap_t is not None else float("nan")
-        return Prediction(t, self.state, pos, vel, p_cross, gap_p, gap_started, modes)
+        var = tuple(float(v) for v in np.diag(self._tracker.kf.P))
+        return Prediction(t, self.state, pos, vel, p_cross, gap_p, gap_started, modes, var)
 
     def _deciding(self, state: State, x: float) -> bool:
         road = self.cfg.road
@@ -294,13 +308,17 @@ class Predictor:
             sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
             sy = np.where(crossing, p.speed_sd_along, np.where(along_x, p.speed_sd_cross, p.speed_sd_wait))
         cov = np.repeat(self._tracker.kf.P[None, :2, :2], len(states), axis=0)
+        if p.velocity_growth:  # and as uncertain as the filter's velocity estimate
+            sx = np.sqrt(sx**2 + self._tracker.kf.P[2, 2])
+            sy = np.sqrt(sy**2 + self._tracker.kf.P[3, 3])
         cov[:, 0, 0] += t2 * sx**2
         cov[:, 1, 1] += t2 * sy**2
         return cov
 
     def _cross_path(self, start: np.ndarray, ts: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """Walk +y at the walking speed to the far sidewalk, then +x; fills ``states``."""
-        s, far = self._walk_speed, self.cfg.road.far_sidewalk_y
+        """Walk +y at the crossing speed (the walking speed; with ``road_watch`` at least the speed
+        seen across the road) to the far sidewalk, then +x; fills ``states``."""
+        s, far = self._cross_speed, self.cfg.road.far_sidewalk_y
         out = np.empty((len(ts), 2))
         t_turn = max(far - start[1], 0.0) / s
         crossing = ts <= t_turn
@@ -316,6 +334,8 @@ class Predictor:
         branches: list[tuple[str, int, float]] = []  # (name, first step of crossing, p)
         if p_now > 0.0:
             branches.append(("cross-now", 0, p_now))
+        elif self._may_go:  # waiting at the crosswalk mid-gap: they may step out at any moment
+            branches.append(("may-go", 0, cfg.predictor.go_probability))
         if self.state in (State.APPROACH, State.WAIT) and len(av_x):
             order = np.argsort(av_x)
             ax, av = np.asarray(av_x)[order], np.asarray(av_v)[order]

@@ -43,7 +43,7 @@ from typing import Protocol
 import numpy as np
 
 from bmpc.config import Config, config_hash
-from bmpc.control import BMPC, BaselineFSM, EgoState, Plan
+from bmpc.control import BMPC, BaselineFSM, EgoState, Plan, emergency
 from bmpc.control.types import Controller
 from bmpc.frame import Frame
 from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
@@ -141,6 +141,7 @@ class Obstacles:
         self.is_cross: list[bool] = []
         self.on_course: list[bool] = []  # Mode.on_course: what mpc.crosswalk_right_of_way protects
         self.pedestrians: list[tuple[float, ...]] = []
+        self.estimates: list[emergency.Estimate] = []  # what the emergency layer sees: the measured estimates
         self.retained: dict[int, tuple] = {}
         for w in walkers:
             pred = w.prediction
@@ -152,6 +153,7 @@ class Obstacles:
             self.on_course += [m.on_course for m in kept]
             sign = w.predictor.frame.crossing_sign
             self.pedestrians.append((pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1], sign))
+            self.estimates.append(emergency.Estimate(w.id, *pred.position, *pred.velocity, *pred.variances))
 
 
 class World:
@@ -183,6 +185,7 @@ class World:
         self._next_id = 0
         self._walk_predicted: set[tuple[int, int]] = set()  # (AV, pedestrian)
         self._in_contact: set[tuple[int, int]] = set()  # (AV, pedestrian) or (AV, -1) with the AV ahead
+        self._emergency: set[int] = set()  # AVs the emergency layer braked at the last step
         for s in self.traffic.initial():
             self._spawn(s.x, s.v, 0.0)
 
@@ -254,6 +257,11 @@ class World:
             ego = EgoState(av.x, av.v, av.a)
             leader = leader_plan.x[1:] if leader_plan is not None else None
             plan = self.controllers[av_id].plan(ego, obstacles.rects, leader, obstacles.pedestrians, obstacles.on_course)
+            braking = av_id in self._emergency
+            plan, trigger = emergency.check(self.cfg, ego, plan, obstacles.estimates, braking)
+            if trigger is not None and not braking:  # one event per intervention, at its onset
+                self._event("emergency", t, plan.reason, av=av_id, ped=trigger.ped, value=ego.v)
+            (self._emergency.add if trigger is not None else self._emergency.discard)(av_id)
             if self.probe is not None:
                 self.probe.planned(ego, obstacles.rects, leader, obstacles.pedestrians, plan)
             self._walk_predictions(t, av_id, plan, obstacles)
