@@ -180,6 +180,9 @@ class Pedestrian:
     critical_gap_sd: float = _f(1.33, 0.01, 10, "sigma of t_c within one person (a fresh draw at every decision) [s]")
     person_sd: float = _f(0.62, 0, 5, "SD of the per-person offset of the critical gap (people differ) [s]")
     max_gap: float = _f(20.0, 1, 1000, "gaps are capped here (no AV or a stopped AV) [s]")
+    yield_offers_gap: bool = _switch(
+        False, "beyond the paper's Assumption 3: an AV that stops in front of a deciding pedestrian offers a gap (they decide then, too)"
+    )
 
 
 @dataclass(frozen=True)
@@ -216,7 +219,9 @@ class Predictor:
         "(on or off the crosswalk, whatever the automaton's state; no absorbing Walk away while on the road)",
     )
     watch_vy: float = _f(0.5, 0.05, 5, "with road_watch: moving toward the road faster than this is crossing [m/s]")
-    velocity_growth: bool = _switch(False, "the rectangles also grow with the filter's velocity uncertainty")
+    velocity_growth: bool = _switch(
+        False, "along the direction of motion the rectangles also grow with the filter's velocity uncertainty (not across it, not standing)"
+    )
     standing_may_go: bool = _switch(
         False, "a pedestrian waiting in the decision zone mid-gap gets a 'may-go' mode: stepping out now (passable, never right of way)"
     )
@@ -246,8 +251,11 @@ class Safety:
     emergency_brake: bool = _switch(
         False, "hard braking where a pedestrian's measured estimate, at constant velocity, meets the plan sooner than a comfortable stop"
     )
-    k_sigma: float = _f(2.0, 0, 10, "the estimate's box: mean +- k sd + half the body [-]")
-    speed_sd: float = _f(0.1, 0, 5, "velocity uncertainty added to the filter's (what it cannot have seen yet) [m/s]")
+    k_sigma: float = _f(1.0, 0, 10, "the estimate's box: mean +- k sd + half the body [-]")
+    speed_sd: float = _f(0.0, 0, 5, "velocity uncertainty added to the filter's (what it cannot have seen yet) [m/s]")
+    max_speed_sd: float = _f(
+        0.3, 0.01, 5, "an estimate whose velocity sd is above this (a new track: the filter's prior) is not used yet [m/s]"
+    )
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ def test_the_profile_turns_every_piece_on_and_is_hashed(tmp_path):
     assert "careful" in profiles()
     c = CAREFUL
     assert c.predictor.road_watch and c.predictor.velocity_growth and c.predictor.standing_may_go
+    assert c.pedestrian.yield_offers_gap  # the world's side of the may-go rule
     assert c.predictor.speed_bound >= 3.0 and c.mpc.crosswalk_right_of_way and c.mpc.clearance_everywhere
     assert c.safety.emergency_brake
     assert config_hash(c) != config_hash(Config())
@@ -216,7 +217,7 @@ def test_braking_helpers():
 def careful_runs(tmp_path_factory, model):
     root = tmp_path_factory.mktemp("careful")
     lib = load_library(CAREFUL)
-    chosen = runs(lib, ["runner", "outside-past", "false-start"])
+    chosen = runs(lib, ["ncap-near-25-strict", "outside-past", "false-start"])
     run_library(CAREFUL, model, chosen, ("bmpc", "baseline"), root / "careful", LIBRARY.read_text())
     run_library(Config(), model, chosen, ("bmpc", "baseline"), root / "paper", LIBRARY.read_text())
     return write_tables(root / "careful"), write_tables(root / "paper")
@@ -232,3 +233,20 @@ def test_the_profile_passes_where_the_paper_fails(careful_runs):
     assert careful.loc[careful["controller"] == "baseline", "emergencies"].sum() >= 1  # beneath the baseline too
     for col in ("pass_moving", "pass_ncap", "moving_t", "stops_short_from_moving", "emergencies"):
         assert col in careful.columns
+
+
+def test_an_av_that_stops_for_a_waiting_pedestrian_offers_a_gap(cfg):
+    """pedestrian.yield_offers_gap: the world's side of the may-go rule (else nobody moves)."""
+    from bmpc.pedestrian.behaviour import Traits, TruePedestrian
+    from bmpc.seeding import streams
+
+    def decisions(c):
+        rng = streams(3, 0)
+        ped = TruePedestrian(c, Traits(speed=1.2, intent=True, wait_x=-0.5), rng.motion, rng.decision)
+        ped.x, ped.state, ped.wait_start = -0.5, State.WAIT, 0.0
+        ids, xs, vs = np.array([7]), np.array([6.0]), np.array([0.0])  # stopped 3.75 m short of them
+        return [d for k in range(30) if (d := ped.step(k * c.dt, ids, xs, vs)) is not None]
+
+    assert decisions(cfg) == []  # the paper's Assumption 3: no AV passes, no gap starts
+    offered = decisions(load_config(None, {"pedestrian.yield_offers_gap": True}))
+    assert len(offered) == 1 and offered[0].features[0] == cfg.pedestrian.max_gap  # once per stop, the gap capped

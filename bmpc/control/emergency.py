@@ -5,7 +5,9 @@ A behaviour-aware controller is only as safe as its behaviour model. This layer 
 every step, each pedestrian's *measured* estimate (the Kalman filter's position and velocity, not
 the automaton's modes) is extrapolated at constant velocity over the horizon, as a box of
 mean +- ``safety.k_sigma`` sd + half the body, the sd growing with the filter's velocity variance
-plus ``safety.speed_sd``^2 (what the filter cannot have seen yet). Where that box meets the AV's
+plus ``safety.speed_sd``^2 (what the filter cannot have seen yet); an estimate whose velocity is
+still the filter's prior (sd above ``safety.max_speed_sd``: a track just begun) is not used yet.
+Where that box meets the AV's
 footprint (with its position uncertainty) along the controller's plan *sooner than the AV can stop
 at the comfortable limits*, the plan is replaced by jerk-limited hard braking: the acceleration
 falls at the hard jerk bound ``j_min_hard`` to the hard bound ``a_min_hard`` and stays there. The
@@ -89,7 +91,10 @@ def check(cfg: Config, ego: EgoState, plan: Plan, estimates: list[Estimate], bra
     if not cfg.safety.emergency_brake or not estimates:
         return plan, None
     t_stop = cfg.horizon_s if braking_now else stopping_time(cfg, ego)
+    settled = cfg.safety.max_speed_sd**2
     for est in estimates:
+        if max(est.var_vx, est.var_vy) > settled:  # a new track: its velocity is still the filter's prior
+            continue
         t_meet = meeting_time(cfg, plan.x, est)
         if t_meet is not None and (t_meet <= t_stop if braking_now else t_meet < t_stop):
             reason = f"pedestrian {est.ped}: the estimate meets the footprint in {t_meet:.1f} s, a comfortable stop takes {t_stop:.1f} s"

@@ -49,7 +49,7 @@ from scipy.special import ndtr
 from bmpc.config import Config
 from bmpc.frame import NEAR, Frame
 from bmpc.pedestrian.features import SpeedWindow, feature_vector
-from bmpc.pedestrian.gaps import GapTracker, gap_duration
+from bmpc.pedestrian.gaps import GapTracker, gap_duration, not_passed
 from bmpc.pedestrian.states import State
 
 
@@ -135,6 +135,10 @@ class Decision:
     accepted: bool
 
 
+YIELD_SPEED = 0.5  # [m/s] an AV slower than this in front of a deciding pedestrian has stopped for them
+YIELD_DISTANCE = 15.0  # [m] ... when its front is this close to them
+
+
 class TruePedestrian:
     """One pedestrian following the ground-truth behaviour; ``step`` advances by one dt.
 
@@ -180,6 +184,7 @@ class TruePedestrian:
         self.done = False
         self._walked_away = 0.0
         self._gaps = GapTracker(cfg)
+        self._yielding: int | None = None  # the AV whose stop was last offered as a gap
         self._speed = SpeedWindow(cfg)
         self._speed.push(self.x, self.y)
 
@@ -208,6 +213,8 @@ class TruePedestrian:
         decision = None
         gap_started = self._gaps.update(av_ids, av_x, self.frame.x(self.x))
         deciding = tr.intent and self.state in (State.APPROACH, State.WAIT) and self.in_decision_zone()
+        if deciding and cfg.pedestrian.yield_offers_gap and not gap_started:
+            gap_started = self._yielded_to(av_ids, av_x, av_v)
         if gap_started and deciding:
             f = self.features(t, av_x, av_v)
             mu = float(critical_gap_mean(cfg, f, self._lanes)) + tr.gap_offset
@@ -223,6 +230,22 @@ class TruePedestrian:
             self._start_wait(t)
         self._move()
         return decision
+
+    def _yielded_to(self, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> bool:
+        """``pedestrian.yield_offers_gap``: the nearest AV that has not passed has stopped within
+        ``YIELD_DISTANCE`` of them; once per such stop, it offers a gap (the gap then is the cap)."""
+        ped_x = self.frame.x(self.x)
+        mask = not_passed(self.cfg, av_x, ped_x)
+        if not mask.any():
+            self._yielding = None
+            return False
+        i = int(np.argmin(np.where(mask, av_x, np.inf)))
+        front = av_x[i] - self.cfg.vehicle.length / 2 - ped_x
+        stopped = av_v[i] < YIELD_SPEED and front < YIELD_DISTANCE
+        av = int(av_ids[i]) if stopped else None
+        offered = av is not None and av != self._yielding
+        self._yielding = av
+        return offered
 
     def _start_wait(self, t: float) -> None:
         if self.state != State.WAIT:

@@ -308,9 +308,9 @@ class Predictor:
             sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
             sy = np.where(crossing, p.speed_sd_along, np.where(along_x, p.speed_sd_cross, p.speed_sd_wait))
         cov = np.repeat(self._tracker.kf.P[None, :2, :2], len(states), axis=0)
-        if p.velocity_growth:  # and as uncertain as the filter's velocity estimate
-            sx = np.sqrt(sx**2 + self._tracker.kf.P[2, 2])
-            sy = np.sqrt(sy**2 + self._tracker.kf.P[3, 3])
+        if p.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
+            sx = np.sqrt(sx**2 + np.where(along_x, self._tracker.kf.P[2, 2], 0.0))
+            sy = np.sqrt(sy**2 + np.where(crossing, self._tracker.kf.P[3, 3], 0.0))
         cov[:, 0, 0] += t2 * sx**2
         cov[:, 1, 1] += t2 * sy**2
         return cov
