@@ -12,7 +12,9 @@ two ways:
   through cvxpy (``mixed_integer``): the exact reference, for offline use.
 
 Escalation: the comfortable limits first (status "optimal"); if no combination is feasible, the
-hard bounds ("optimal-hard"); if that fails too, the strongest braking the hard bounds allow,
+hard bounds ("optimal-hard"); with ``predictor.standing_may_go`` (careful profile), then the
+obstacles of the pedestrians' present courses only (``Mode.on_course``: without the crossings
+that may or may not happen; too late to keep a way to stop for those, the AV passes); if that fails too, the strongest braking the hard bounds allow,
 accel = max(a_min_hard, ego.a - j_max_hard dt, -v/dt) ("fallback", with the reason). A solver
 fault (the solver raises, returns NaN, reports a numerical error or runs out of iterations) gives
 that fallback at once, its reason naming the fault: a plan is always returned.
@@ -21,6 +23,7 @@ The controller keeps no state between calls: one instance serves any number of A
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from collections.abc import Sequence
@@ -132,6 +135,15 @@ class BMPC:
                 return self._fallback(ego, len(obs), f"solver fault: {best}", t0, iterations, qps, counts)
             if best is not None:
                 return self._plan_from(ego, best, obs, wins, sides, hard, t0, iterations, qps, counts)
+        if self.config.predictor.standing_may_go and not all(row):
+            # Too late to keep a way to stop for what may happen: plan for the present courses only.
+            keep = [i for i, r in enumerate(row) if r]
+            plan = self.plan(ego, [obstacles[i] for i in keep], leader, pedestrians, [True] * len(keep))
+            if plan.status != "fallback":
+                sides = ["none"] * len(obs)
+                for i, side in zip(keep, plan.sides, strict=True):
+                    sides[i] = side
+                return dataclasses.replace(plan, sides=tuple(sides), reason="the present courses only: no way to stop for the others")
         return self._fallback(ego, len(obs), "infeasible within the hard bounds", t0, iterations, qps, counts)
 
     def windows(self, obs: list[np.ndarray]) -> list[Window]:

@@ -135,8 +135,10 @@ class Decision:
     accepted: bool
 
 
-YIELD_SPEED = 0.5  # [m/s] an AV slower than this in front of a deciding pedestrian has stopped for them
+YIELD_SPEED = 0.05  # [m/s] an AV this slow in front of a deciding pedestrian has stopped for them
 YIELD_DISTANCE = 15.0  # [m] ... when its front is this close to them
+YIELD_CLEAR = 0.5  # [m] ... and stands at least this far short of their path (not on it)
+YIELD_REPEAT = 2.0  # [s] a stopped AV offers the gap again this often while it waits
 
 
 class TruePedestrian:
@@ -184,7 +186,7 @@ class TruePedestrian:
         self.done = False
         self._walked_away = 0.0
         self._gaps = GapTracker(cfg)
-        self._yielding: int | None = None  # the AV whose stop was last offered as a gap
+        self._yielding: tuple[int, float] | None = None  # the stopped AV whose stop was last offered as a gap, and when
         self._speed = SpeedWindow(cfg)
         self._speed.push(self.x, self.y)
 
@@ -214,7 +216,7 @@ class TruePedestrian:
         gap_started = self._gaps.update(av_ids, av_x, self.frame.x(self.x))
         deciding = tr.intent and self.state in (State.APPROACH, State.WAIT) and self.in_decision_zone()
         if deciding and cfg.pedestrian.yield_offers_gap and not gap_started:
-            gap_started = self._yielded_to(av_ids, av_x, av_v)
+            gap_started = self._yielded_to(t, av_ids, av_x, av_v)
         if gap_started and deciding:
             f = self.features(t, av_x, av_v)
             mu = float(critical_gap_mean(cfg, f, self._lanes)) + tr.gap_offset
@@ -231,20 +233,26 @@ class TruePedestrian:
         self._move()
         return decision
 
-    def _yielded_to(self, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> bool:
-        """``pedestrian.yield_offers_gap``: the nearest AV that has not passed has stopped within
-        ``YIELD_DISTANCE`` of them; once per such stop, it offers a gap (the gap then is the cap)."""
+    def _yielded_to(self, t: float, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> bool:
+        """``pedestrian.yield_offers_gap``: the nearest AV that has not passed has come to rest short
+        of their path (by ``YIELD_CLEAR`` to ``YIELD_DISTANCE``); it offers a gap when it stops and
+        again every ``YIELD_REPEAT`` s while it waits (the gap then is the cap). An AV that stopped
+        on their path offers nothing."""
         ped_x = self.frame.x(self.x)
         mask = not_passed(self.cfg, av_x, ped_x)
         if not mask.any():
             self._yielding = None
             return False
         i = int(np.argmin(np.where(mask, av_x, np.inf)))
-        front = av_x[i] - self.cfg.vehicle.length / 2 - ped_x
-        stopped = av_v[i] < YIELD_SPEED and front < YIELD_DISTANCE
-        av = int(av_ids[i]) if stopped else None
-        offered = av is not None and av != self._yielding
-        self._yielding = av
+        front = av_x[i] - self.cfg.vehicle.length / 2 - ped_x  # how far short of their path it stands
+        stopped = av_v[i] <= YIELD_SPEED and self.cfg.pedestrian.body_size / 2 + YIELD_CLEAR <= front < YIELD_DISTANCE
+        if not stopped:
+            self._yielding = None
+            return False
+        av = int(av_ids[i])
+        offered = self._yielding is None or self._yielding[0] != av or t - self._yielding[1] >= YIELD_REPEAT - 1e-9
+        if offered:
+            self._yielding = (av, t)
         return offered
 
     def _start_wait(self, t: float) -> None:
