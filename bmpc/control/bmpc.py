@@ -14,8 +14,9 @@ two ways:
 Escalation: the comfortable limits first (status "optimal"); if no combination is feasible, the
 hard bounds ("optimal-hard"); with ``predictor.standing_may_go`` (careful profile), then the
 obstacles of the pedestrians' present courses only (``Mode.on_course``: without the crossings
-that may or may not happen; too late to keep a way to stop for those, the AV passes); if that fails too, the strongest braking the hard bounds allow,
-accel = max(a_min_hard, ego.a - j_max_hard dt, -v/dt) ("fallback", with the reason). A solver
+that may or may not happen; too late to keep a way to stop for those, the AV passes); if that
+fails too, the strongest braking the hard bounds allow, accel = max(a_min_hard,
+ego.a - j_max_hard dt, -v/dt) ("fallback", with the reason). A solver
 fault (the solver raises, returns NaN, reports a numerical error or runs out of iterations) gives
 that fallback at once, its reason naming the fault: a plan is always returned.
 The controller keeps no state between calls: one instance serves any number of AVs.
