@@ -24,6 +24,7 @@ from tests.conftest import assert_user_error, run_cli
 from tests.test_control_properties import SETTINGS
 
 CAREFUL = load_config(profile="careful")
+MAY_GO = load_config(None, {"predictor.standing_may_go": True, "pedestrian.yield_offers_gap": True}, profile="careful")
 NO_AVS = (np.array([], dtype=np.int64), np.array([]), np.array([]))
 
 
@@ -31,9 +32,8 @@ NO_AVS = (np.array([], dtype=np.int64), np.array([]), np.array([]))
 def test_the_profile_turns_every_piece_on_and_is_hashed(tmp_path):
     assert "careful" in profiles()
     c = CAREFUL
-    assert c.predictor.road_watch and c.predictor.velocity_growth and c.predictor.standing_may_go
-    assert c.pedestrian.yield_offers_gap  # the world's side of the may-go rule
-    assert c.predictor.speed_bound >= 3.0 and c.mpc.crosswalk_right_of_way and c.mpc.clearance_everywhere
+    assert c.predictor.road_watch and c.predictor.velocity_growth and c.mpc.crosswalk_right_of_way and c.mpc.clearance_everywhere
+    assert not c.predictor.standing_may_go and not c.pedestrian.yield_offers_gap  # their own keys: too costly
     assert c.safety.emergency_brake
     assert config_hash(c) != config_hash(Config())
     # defaults < profile < --config < --set
@@ -76,7 +76,7 @@ def test_stepping_onto_the_road_past_the_crosswalk_is_a_crossing(cfg, model):
 def test_a_runner_is_predicted_at_their_speed(cfg, model):
     zs = np.stack([np.linspace(-25, -13, 41), np.full(41, -4.0)], axis=1)  # 3 m/s along the sidewalk
     _, paper = _walk(cfg, model, zs)
-    _, careful = _walk(CAREFUL, model, zs)
+    _, careful = _walk(load_config(None, {"predictor.speed_bound": 3.0}), model, zs)
     reach = lambda pred: float(pred.most_probable().mean[9, 0] - pred.position[0])  # noqa: E731  1 s ahead
     assert reach(paper[-1]) == pytest.approx(1.5, abs=0.01)  # clipped at Table II's 1.5 m/s
     assert reach(careful[-1]) == pytest.approx(3.0, abs=0.1)
@@ -85,7 +85,7 @@ def test_a_runner_is_predicted_at_their_speed(cfg, model):
 def test_a_waiting_pedestrian_may_go_at_any_moment(cfg, model):
     zs = np.stack([np.r_[np.linspace(-9, -0.3, 70), np.full(40, -0.3)], np.full(110, -4.0)], axis=1)
     _, paper = _walk(cfg, model, zs)
-    _, careful = _walk(CAREFUL, model, zs)
+    _, careful = _walk(MAY_GO, model, zs)
     assert paper[-1].state == State.WAIT and [m.name for m in paper[-1].modes] == ["keep"]
     go = [m for m in careful[-1].modes if m.name == "may-go"]
     assert len(go) == 1 and not go[0].on_course  # passable: never the right of way
@@ -217,7 +217,7 @@ def test_braking_helpers():
 def careful_runs(tmp_path_factory, model):
     root = tmp_path_factory.mktemp("careful")
     lib = load_library(CAREFUL)
-    chosen = runs(lib, ["ncap-near-25-strict", "outside-past", "false-start"])
+    chosen = runs(lib, ["ncap-far-50", "outside-past", "false-start"])
     run_library(CAREFUL, model, chosen, ("bmpc", "baseline"), root / "careful", LIBRARY.read_text())
     run_library(Config(), model, chosen, ("bmpc", "baseline"), root / "paper", LIBRARY.read_text())
     return write_tables(root / "careful"), write_tables(root / "paper")
