@@ -24,7 +24,7 @@ from tests.conftest import assert_user_error, run_cli
 from tests.test_control_properties import SETTINGS
 
 CAREFUL = load_config(profile="careful")
-MAY_GO = load_config(None, {"predictor.standing_may_go": True, "pedestrian.yield_offers_gap": True}, profile="careful")
+MAY_GO = load_config(None, {"predictor.standing_may_go": True}, profile="careful")
 NO_AVS = (np.array([], dtype=np.int64), np.array([]), np.array([]))
 
 
@@ -33,7 +33,7 @@ def test_the_profile_turns_every_piece_on_and_is_hashed(tmp_path):
     assert "careful" in profiles()
     c = CAREFUL
     assert c.predictor.road_watch and c.predictor.velocity_growth and c.mpc.crosswalk_right_of_way and c.mpc.clearance_everywhere
-    assert not c.predictor.standing_may_go and not c.pedestrian.yield_offers_gap  # their own keys: too costly
+    assert not c.predictor.standing_may_go and c.pedestrian.yield_offers_gap  # may-go: its own key, too costly
     assert c.safety.emergency_brake
     assert config_hash(c) != config_hash(Config())
     # defaults < profile < --config < --set
@@ -187,7 +187,9 @@ def test_the_emergency_layer_brakes_exactly_when_an_estimate_meets_the_plan_soon
     plan = Plan(float(acc[0]), x, vv, acc, 0.0, (), "optimal", "optimal")
     out, trigger = check(cfg, ego, plan, [est])
     t_meet, t_stop = _reference_meets(cfg, x, est), _reference_stop(cfg, v, a)
-    if t_meet is None or t_meet > t_stop + cfg.dt:
+    if max(est.var_vx, est.var_vy) > cfg.safety.max_speed_sd**2:  # a new track (the filter's prior): not used yet
+        assert trigger is None and out is plan
+    elif t_meet is None or t_meet > t_stop + cfg.dt:
         assert trigger is None and out is plan  # never brakes when nothing meets it within the stopping time
     elif t_meet < t_stop - cfg.dt:
         assert trigger is est and out.status == "emergency" and "pedestrian 0" in out.reason
