@@ -90,13 +90,17 @@ def check(cfg: Config, ego: EgoState, plan: Plan, estimates: list[Estimate], bra
     within the horizon at all (so it does not hand back to a plan that would drive into them)."""
     if not cfg.safety.emergency_brake or not estimates:
         return plan, None
-    t_stop = cfg.horizon_s if braking_now else stopping_time(cfg, ego)
     settled = cfg.safety.max_speed_sd**2
+    t_stop: float | None = cfg.horizon_s if braking_now else None  # computed once, and only if something meets the plan
     for est in estimates:
         if max(est.var_vx, est.var_vy) > settled:  # a new track: its velocity is still the filter's prior
             continue
         t_meet = meeting_time(cfg, plan.x, est)
-        if t_meet is not None and (t_meet <= t_stop if braking_now else t_meet < t_stop):
+        if t_meet is None:
+            continue
+        if t_stop is None:
+            t_stop = stopping_time(cfg, ego)
+        if t_meet <= t_stop if braking_now else t_meet < t_stop:
             reason = f"pedestrian {est.ped}: the estimate meets the footprint in {t_meet:.1f} s, a comfortable stop takes {t_stop:.1f} s"
             return hard_braking_plan(cfg, ego, reason, plan.sides), est
     return plan, None

@@ -153,7 +153,8 @@ class Obstacles:
             self.on_course += [m.on_course for m in kept]
             sign = w.predictor.frame.crossing_sign
             self.pedestrians.append((pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1], sign))
-            self.estimates.append(emergency.Estimate(w.id, *pred.position, *pred.velocity, *pred.variances))
+            if cfg.safety.emergency_brake:
+                self.estimates.append(emergency.Estimate(w.id, *pred.position, *pred.velocity, *pred.variances))
 
 
 class World:
