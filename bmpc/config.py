@@ -165,19 +165,23 @@ class Pedestrian:
     wait_x_min: float = _f(-0.75, -10, 10, "where an undecided pedestrian stops to wait, lower x [m]")
     wait_x_max: float = _f(0.25, -10, 10, "where an undecided pedestrian stops to wait, upper x [m]")
     motion_noise: float = _f(0.03, 0, 1, "std of the white velocity noise added each step [m/s]")
+    walk_drift_sd: float = _f(
+        0.0, 0, 2, "walking, a slowly varying velocity drift (Ornstein-Uhlenbeck, both axes) of this std; 0 = the paper's white noise [m/s]"
+    )
+    walk_drift_tau: float = _f(2.0, 0.1, 60, "time constant of that drift [s]")
     start_distance: float = _f(6.0, 0, 100, "the pedestrian appears this far before the decision zone [m]")
     walk_away_distance: float = _f(3.0, 0, 100, "after leaving the zone/crossing, done after this much walking [m]")
     # Critical gap (random utility): t_c ~ Normal(mu(features) + person offset, sigma) drawn at each
     # decision; the form is the HCM critical headway, its coefficients the VR study's pooled fit.
     walk_speed_nominal: float = _f(1.3333, 0.1, 3, "S_p in HCM t_c = L/S_p + t_s: 1/S_p is the curb coefficient [m/s]")
-    startup_time: float = _f(0.26, -10, 10, "t_s, HCM start-up time [s]")
+    startup_time: float = _f(0.1, -10, 10, "t_s, HCM start-up time [s]")
     clear_margin: float = _f(0.5, 0, 5, "added to curb distance + lane width to give L [m]")
     rolling_gain: float = _f(0.52, -5, 5, "critical gap shortening per m/s of current speed [s/(m/s)]")
     impatience: float = _f(0.0, 0, 10, "critical gap shortening after a long wait (0: none, as in the VR study) [s]")
     impatience_tau: float = _f(8.0, 0.1, 100, "time scale of impatience [s]")
     wait_gain: float = _f(0.0, -1, 1, "critical gap added per second of waiting, linear (fit-behaviour's wait term) [s/s]")
     crosswalk_penalty: float = _f(0.43, -5, 5, "critical gap added per m along the road from the crosswalk centre [s/m]")
-    critical_gap_sd: float = _f(1.33, 0.01, 10, "sigma of t_c within one person (a fresh draw at every decision) [s]")
+    critical_gap_sd: float = _f(1.38, 0.01, 10, "sigma of t_c within one person (a fresh draw at every decision) [s]")
     person_sd: float = _f(0.62, 0, 5, "SD of the per-person offset of the critical gap (people differ) [s]")
     max_gap: float = _f(20.0, 1, 1000, "gaps are capped here (no AV or a stopped AV) [s]")
     yield_offers_gap: bool = _switch(
@@ -207,9 +211,11 @@ class Predictor:
     mode_threshold: float = _f(0.5, 0, 1, "tau, with mode_rule = 'threshold': modes at least this probable are obstacles [-]")
     rectangle_growth: str = _choice(
         "along",
-        ("along", "isotropic"),
-        "mode uncertainty growth: 'along' the walking direction (speed_sd_along, speed_sd_cross) or 'isotropic' (speed_sd_along both ways)",
+        ("along", "isotropic", "drift"),
+        "mode uncertainty growth: 'along' the walking direction (speed_sd_along, speed_sd_cross), 'isotropic' (speed_sd_along both "
+        "ways) or 'drift' (speed_sd_along along, drift_sd across, the drift toward the road clipped at the curb outside crossing modes)",
     )
+    drift_sd: float = _f(0.15, 0, 5, "with rectangle_growth = 'drift': velocity uncertainty across the walking direction [m/s]")
     default_speed: float = _f(1.25, 0.1, 3, "walking speed assumed before any is observed [m/s]")
     speed_bound: float = _f(1.5, 0.1, 10, "walking speeds seen are clipped to [pedestrian.speed_min, this] (Table II's 1.5) [m/s]")
     # Beyond the paper (off by default; the careful profile turns them on):
@@ -279,13 +285,20 @@ class Synth:
     approach_min: float = _f(2.5, 0, 50, "study: pedestrians appear at least this far along the road before the crosswalk centre [m]")
     approach_max: float = _f(11.5, 0, 50, "study: ... and at most this far; they decide on every gap from there on [m]")
     lateral_approach_max: float = _f(3.5, 0, 20, "study: they come from up to this much farther from the curb than their standing spot [m]")
-    stand_curb_median: float = _f(0.55, 0.05, 10, "study: median distance from the curb of the standing spot (log-normal) [m]")
+    stand_curb_median: float = _f(0.78, 0.05, 10, "study: median distance from the curb of the standing spot (log-normal) [m]")
     stand_curb_spread: float = _f(0.45, 0, 3, "study: log-normal sigma of that distance [-]")
-    stand_curb_max: float = _f(2.2, 0.1, 10, "study: standing spots are clipped to this distance from the curb [m]")
+    stand_curb_max: float = _f(3.0, 0.1, 10, "study: standing spots are clipped to this distance from the curb [m]")
     road_share: float = _f(0.02, 0, 1, "study: share of pedestrians who stand just on the road (up to 0.3 m past the curb) [-]")
     slow_down: float = _f(1.25, 0, 10, "study: within this distance of their standing spot they slow down in proportion to it [m]")
     wait_sway: float = _f(0.1, 0, 1, "study: std of the velocity noise of a standing pedestrian (body sway) [m/s]")
-    lead_gap_share: float = _f(0.5, 0, 0.84, "study: share of sessions whose first gap (offered while approaching) is 4-6 s [-]")
+    anticipation: float = _f(
+        0.9, 0, 5, "study: a standing pedestrian decides on the coming gap up to this long before it starts and, accepting, steps off [s]"
+    )
+    lead_gap_share: float = _f(0.32, 0, 0.84, "study: share of sessions whose first gap is a long one (4-6 s) [-]")
+    lead_gap_from: float = _f(
+        -11.5, -30, 30, "study: that gap starts at least this long after the pedestrian reaches their standing spot [s]"
+    )
+    lead_gap_to: float = _f(-4.5, -30, 30, "study: ... and at most this long after [s]")
     time_cap: float = _f(300.0, 10, 10000, "study: a session ends here at the latest (waits reach minutes) [s]")
 
 
@@ -407,6 +420,7 @@ def _validate(cfg: Config) -> Config:
         ("road.sidewalk_y < road.near_curb_y", cfg.road.sidewalk_y < cfg.road.near_curb_y),
         ("road.far_curb_y < road.far_sidewalk_y", cfg.road.far_curb_y < cfg.road.far_sidewalk_y),
         ("synth.approach_min <= synth.approach_max", cfg.synth.approach_min <= cfg.synth.approach_max),
+        ("synth.lead_gap_from <= synth.lead_gap_to", cfg.synth.lead_gap_from <= cfg.synth.lead_gap_to),
         ("view.x_min < view.x_max", cfg.view.x_min < cfg.view.x_max),
         ("view.y_min < view.y_max", cfg.view.y_min < cfg.view.y_max),
     ]

@@ -111,16 +111,18 @@ class FixedTraffic:
 
 # The VR study's offered gaps at decision time (vr-gap-study.md): (lower, upper [s], gaps offered).
 STUDY_GAPS: tuple[tuple[float, float, int], ...] = ((1, 2, 403), (2, 3, 1436), (3, 4, 279), (4, 5, 375), (5, 6, 80), (6, 9, 72))
-STUDY_LEAD_GAP = (4.0, 5.5)  # [s] the range of a session's first gap, when it is a long one
+STUDY_LEAD_GAP = (4.0, 6.0)  # [s] the range of a session's first gap, when it is a long one
 
 
 class StudyTraffic:
     """The VR study's traffic for training sessions (``synth.traffic = "study"``): AVs at one
     constant speed (drawn per session from Table II's spawn speeds) whose gaps at x = 0 are drawn
     from the study's offered gaps (``STUDY_GAPS``: piecewise uniform, so 54 % of them 2-3 s). The
-    first AV's rear passes x = 0 within the first 0.5-3 s; AVs ahead of it are on the road at t = 0."""
+    first AV's rear passes x = 0 within the first 0.5-3 s, or, in a session that opens with a long
+    gap (``synth.lead_gap_share``), ``synth.lead_gap_from``-``lead_gap_to`` s after the
+    pedestrian's ``arrival`` at their standing spot; AVs ahead of it are on the road at t = 0."""
 
-    def __init__(self, cfg: Config, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: Config, rng: np.random.Generator, arrival: float = 0.0) -> None:
         self._cfg, self._rng = cfg, rng
         tr = cfg.traffic
         self._v = float(rng.uniform(max(tr.spawn_speed_min, 1.0), max(tr.spawn_speed_max, 1.0)))
@@ -133,6 +135,8 @@ class StudyTraffic:
         self._travel = lead
         self._next_pass = float(rng.uniform(0.5, 3.0))
         self._lead = bool(rng.random() < cfg.synth.lead_gap_share)  # the first gap is a long one
+        if self._lead:
+            self._next_pass = max(arrival + float(rng.uniform(cfg.synth.lead_gap_from, cfg.synth.lead_gap_to)), 0.5)
         self._passes = 0
         self._initial: list[Spawn] = []
         while self._next_pass - lead <= 0.0:  # spawned before t = 0

@@ -94,7 +94,8 @@ def _metrics_table(metrics: dict, title: str = "Gap acceptance, held-out") -> No
         return
     out.print(
         f"selected: {metrics['selected']}; Brier {100 * (m['brier'] / truth['brier'] - 1):+.1f} % vs the behaviour given the features "
-        f"(target <= +10 %), ROC AUC {m['roc_auc'] - truth['roc_auc']:+.4f} (target >= -0.03); ground_truth knows each person's offset"
+        f"(target <= +10 %), ROC AUC {m['roc_auc'] - truth['roc_auc']:+.4f} (target >= -0.03); ground_truth knows each person's offset, "
+        "but the features at a gap's start already show some accepted crossings starting (synth.anticipation)"
     )
 
 
@@ -311,6 +312,102 @@ def eval_ped(
     ms = np.asarray(times) * 1e3
     out.print(f"predict call: median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms over {len(ms)} calls")
     write_bytes_atomic(out_file, json.dumps({"horizons": table.to_dict(orient="records")}, indent=2).encode())
+
+
+@app.command("import-tracks")
+def import_tracks_cmd(
+    files: Annotated[list[Path], typer.Argument(help="Track files, one scene each (e.g. biwi_hotel.txt crowds_zara01.txt).")],
+    fmt: Annotated[str, typer.Option("--format", help="Track format: ethucy (frame id x y, whitespace separated, metres).")] = "ethucy",
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for tracks.parquet and source.json.")] = Path("data/tracks"),
+    hz: Annotated[float, typer.Option(help="Annotation rate: consecutive frames (in the file's frame step) per second.")] = 2.5,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Import real pedestrian tracks (split at missing frames, interpolated to dt) for eval-predictor
+    and fit-predictor."""
+    from bmpc.pedestrian.tracks import SOURCE_FILE, TRACK_FILE, import_tracks
+
+    cfg = _config(config, set_)
+    tracks = import_tracks(files, out_dir, fmt, hz, cfg.dt)
+    out.print(
+        f"wrote {out_dir / TRACK_FILE} and {out_dir / SOURCE_FILE}: {tracks['scene'].nunique()} scenes, "
+        f"{tracks['track'].nunique()} tracks, {len(tracks)} rows at dt = {cfg.dt:g} s"
+    )
+
+
+def _tracks(tracks: Path | None, sessions: Path | None) -> tuple[object, Path]:
+    """The tracks of --tracks (imported) or --sessions (synthesized), and the folder they came from."""
+    from bmpc.io import read_parquet
+    from bmpc.pedestrian.synth import TRAJECTORY_FILE
+    from bmpc.pedestrian.track_eval import session_tracks
+    from bmpc.pedestrian.tracks import load_tracks
+
+    if (tracks is None) == (sessions is None):
+        raise InputError("give one of --tracks DIR (imported tracks) or --sessions DIR (synthesized sessions)")
+    if tracks is not None:
+        return load_tracks(tracks), tracks
+    assert sessions is not None
+    return session_tracks(read_parquet(sessions / TRAJECTORY_FILE, ("session", "t", "x", "y"), finite=("t", "x", "y"))), sessions
+
+
+@app.command("eval-predictor")
+def eval_predictor(
+    tracks: Annotated[Path | None, typer.Option(help="Folder with tracks.parquet (bmpc import-tracks).")] = None,
+    sessions: Annotated[Path | None, typer.Option(help="Folder with trajectories.parquet (bmpc synth-ped) instead.")] = None,
+    obs: Annotated[float, typer.Option(help="Seconds observed per window.")] = 3.2,
+    horizon: Annotated[float, typer.Option(help="Seconds predicted per window.")] = 4.8,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    profile: ProfileOpt = None,
+) -> None:
+    """The predictor's motion model on tracks: ADE/FDE beside the last-displacement baseline, and
+    per growth model the rectangles' coverage at 1, 2, 3 and 4.8 s, area and NLL; per scene and
+    the mean over scenes. Writes DIR/predictor_eval.{csv,md}."""
+    from bmpc.analysis.tables import to_markdown
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.track_eval import display, summarize, windows
+
+    cfg = _config(config, set_, profile)
+    df, folder = _tracks(tracks, sessions)
+    with out.status("filtering windows..."):
+        table = summarize(cfg, windows(cfg, df, obs, horizon))
+    shown = display(table)
+    print_table(f"The predictor on {folder} ({obs:g} s observed, {horizon:g} s predicted)", list(shown.columns), shown.to_numpy().tolist())
+    write_bytes_atomic(folder / "predictor_eval.csv", table.to_csv(index=False).encode())
+    write_bytes_atomic(folder / "predictor_eval.md", (to_markdown(shown, index=False) + "\n").encode())
+    out.print(f"wrote {folder / 'predictor_eval.csv'} and {folder / 'predictor_eval.md'}")
+
+
+@app.command("fit-predictor")
+def fit_predictor(
+    tracks: Annotated[Path, typer.Option(help="Folder with tracks.parquet (bmpc import-tracks), two scenes or more.")],
+    coverage: Annotated[float, typer.Option(min=0.5, max=0.999, help="Coverage to reach at every instant.")] = 0.95,
+    out_file: Annotated[Path | None, typer.Option("--out", help="TOML fragment for --config [default: TRACKS/predictor.toml].")] = None,
+    obs: Annotated[float, typer.Option(help="Seconds observed per window.")] = 3.2,
+    horizon: Annotated[float, typer.Option(help="Seconds predicted per window.")] = 4.8,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Calibrate the 'drift' growth (velocity SDs along and across the walking direction) to reach
+    --coverage at 1, 2, 3 and 4.8 s with the smallest rectangles: leave-one-scene-out (printed), then
+    on every scene (written as a TOML fragment that --config accepts)."""
+    from bmpc.analysis.tables import to_markdown
+    from bmpc.io import write_bytes_atomic
+    from bmpc.pedestrian.track_eval import fit_growth, fragment, leave_one_scene_out, windows
+
+    cfg = _config(config, set_)
+    df, folder = _tracks(tracks, None)
+    with out.status("filtering windows and fitting..."):
+        w = windows(cfg, df, obs, horizon)
+        loso = leave_one_scene_out(cfg, w, coverage)
+        along, across = fit_growth(cfg, w, coverage)
+    print_table(
+        f"Leave-one-scene-out on {folder}: fitted on the others, coverage on this scene", list(loso.columns), loso.to_numpy().tolist()
+    )
+    target = out_file if out_file is not None else folder / "predictor.toml"
+    write_bytes_atomic(target, fragment(along, across, coverage).encode())
+    write_bytes_atomic(folder / "fit_predictor.md", (to_markdown(loso, index=False) + "\n").encode())
+    out.print(f"on every scene: speed_sd_along {along:g} m/s, drift_sd {across:g} m/s; wrote {target} and {folder / 'fit_predictor.md'}")
 
 
 @app.command("simulate")

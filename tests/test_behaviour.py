@@ -106,3 +106,38 @@ def test_no_intent_never_decides(cfg):
     ped.step(0.0, ids, np.array([0.0, 200.0]), np.array([15.0, 15.0]))
     assert ped.step(0.1, ids, np.array([-4.0, 198.5]), np.array([15.0, 15.0])) is None
     assert ped.state == State.APPROACH
+
+
+def _wait_for_gap(cfg, seed: int, gap_behind_m: float, anticipation: float):
+    """A standing pedestrian at x = 0 (spot at the curb's side), one AV passing 3 s from now and
+    one ``gap_behind_m`` behind it; steps until the gap starts. Returns (decision, lateral moves
+    before the gap started)."""
+    rng = streams(seed, 0)
+    traits = Traits(speed=1.2, intent=True, wait_x=-0.5, start=(0.0, cfg.road.near_curb_y - 1.0), stand_y=cfg.road.near_curb_y - 1.0)
+    ped = TruePedestrian(cfg, traits, rng.motion, rng.decision, wait_sway=0.0, anticipation=anticipation)
+    ids, v = np.array([0, 1]), 15.0
+    x = np.array([3.0 * v - cfg.vehicle.length / 2, 3.0 * v - cfg.vehicle.length / 2 + gap_behind_m])
+    y0, t = ped.y, 0.0
+    for _ in range(60):
+        before = ped.y
+        d = ped.step(t, ids, x, np.array([v, v]))
+        if d is not None:
+            return d, before - y0
+        x, t = x - v * cfg.dt, t + cfg.dt
+    raise AssertionError("no gap started")
+
+
+def test_anticipating_pedestrians_step_off_before_an_accepted_gap(cfg):
+    # a 12 s gap behind the passing AV is accepted; with anticipation the pedestrian has already
+    # stepped toward the road when it starts, and the recorded features (of that instant) show it
+    d0, moved0 = _wait_for_gap(cfg, 3, 180.0, anticipation=0.0)
+    d1, moved1 = _wait_for_gap(cfg, 3, 180.0, anticipation=1.0)
+    assert d0.accepted and d1.accepted
+    assert abs(moved0) < 0.05 and d0.features[4] < 0.1  # Assumption 3: nobody moves before the gap starts
+    assert moved1 > 0.1 and d1.features[4] > 0.1 and d1.features[2] < d0.features[2] - 0.1
+    assert abs(d1.features[0] - d0.features[0]) < 0.2  # the gap judged ahead is the gap that starts
+
+
+def test_anticipating_pedestrians_stand_still_before_a_rejected_gap(cfg):
+    d, moved = _wait_for_gap(cfg, 3, 10.0, anticipation=1.0)  # under 1 s: rejected
+    assert not d.accepted and abs(moved) < 0.05 and d.features[4] < 0.1

@@ -8,7 +8,7 @@ import pytest
 
 from bmpc.config import load_config
 from bmpc.seeding import streams
-from bmpc.traffic import TrafficStream, can_follow, required_spacing
+from bmpc.traffic import StudyTraffic, TrafficStream, can_follow, required_spacing
 
 
 def _min_slack(cfg, spacing: float, v_f: float, v_l: float, dt: float = 1e-3) -> float:
@@ -100,3 +100,27 @@ def test_no_spawn_causes_a_fallback_or_an_overlap(cfg, model, tmp_path):
     assert frame["fallbacks"].sum() == 0
     assert frame["av_overlaps"].sum() == 0
     assert frame["avs_passing"].sum() >= 200  # traffic did flow past the pedestrians
+
+
+def test_study_traffic_offers_the_long_lead_gap_before_the_pedestrian_arrives():
+    cfg = load_config()
+    sy, length = cfg.synth, cfg.vehicle.length
+    firsts = []
+    for seed in range(200):
+        arrival = 15.0
+        tr = StudyTraffic(cfg, np.random.default_rng(seed), arrival=arrival)
+        av = [(0.0, s) for s in tr.initial()]
+        t = 0.0
+        while len(av) < 3:  # poll until the first AVs are on the road
+            t += cfg.dt
+            s = tr.poll(t, None)
+            if s is not None:
+                av.append((t, s))
+        (t0, a0), (t1, a1) = av[0], av[1]
+        first_pass = t0 + (a0.x + length / 2) / a0.v  # the first AV's rear reaches x = 0
+        gap = t1 + (a1.x - length / 2) / a1.v - first_pass  # the first gap, at x = 0
+        firsts.append((first_pass - arrival, gap))
+    firsts = np.array(firsts)
+    lead = (firsts[:, 0] >= sy.lead_gap_from - 0.05) & (firsts[:, 0] <= sy.lead_gap_to + 0.05) & (firsts[:, 1] >= 3.95)
+    assert abs(lead.mean() - sy.lead_gap_share) < 0.1  # about a third open with a long gap while they approach
+    assert firsts[lead, 1].max() <= 6.05

@@ -7,7 +7,8 @@ Approach (q1) walks at s toward the standing spot (along the sidewalk, +x, for t
 pedestrians); Wait (q2) stands; Cross (q3) walks +y at s from where the gap was accepted to the far
 sidewalk; Walk away (q4) walks +x at s. A pedestrian without intent walks straight past the
 crosswalk. Training sessions in the VR study's conditions (``synth``) vary where people appear and
-stand, slow down before they stop and sway while they stand.
+stand, slow down before they stop, sway while they stand and decide ahead of a gap (stepping off
+before it starts when they accept it).
 
 Gap acceptance (Assumptions 1-3). A pedestrian with intent decides only when a gap starts while
 they are inside the decision zone (x in [-3, 1] m, not yet crossing; from farther away in the study
@@ -27,9 +28,10 @@ and lengthened per metre from the crosswalk centre:
 Calibration (``shared/reference/vr-gap-study.md``): the coefficients of the study's pooled probit
 at decision time, 1/S_p = 0.75 s/m, 0.43 s/m from the crosswalk, 0.52 s per m/s; no term in the
 wait (the study's acceptance does not rise with waiting: long waits belong to cautious people, which
-the per-person offset reproduces); person_sd = 0.62 s, the study's between-subject SD; sigma and
-t_s chosen (``bmpc study-check``) so that the synthesized sessions' acceptance per gap bin follows
-the study's. So p_true = Phi((g - mu(f) - u) / sigma) is exact for one person, and
+the per-person offset reproduces); person_sd = 0.62 s, the study's between-subject SD; sigma =
+1.38 s, the within-person part of the study's pooled 1.51 s (sqrt(1.51^2 - 0.62^2)); t_s chosen
+(``bmpc study-check``) so that the synthesized sessions' acceptance per gap bin follows the study's.
+So p_true = Phi((g - mu(f) - u) / sigma) is exact for one person, and
 Phi((g - mu(f)) / sqrt(sigma^2 + person_sd^2)) (``p_accept_true`` without an offset) is the
 behaviour given the five Table I features alone.
 
@@ -41,6 +43,7 @@ the AV lane, so their L covers ``Frame.lanes_to_clear`` lanes.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,6 +129,16 @@ def draw_study_traits(cfg: Config, rng: np.random.Generator) -> Traits:
     return Traits(speed, True, max(wait_x, x0 + 0.1), offset, (x0, curb - c0), curb - stand)
 
 
+def arrival_time(cfg: Config, traits: Traits) -> float:
+    """About when a study-session pedestrian (``draw_study_traits``) reaches their standing spot
+    [s]: the straight walk at their speed, slowing down (exponentially, to a tenth of it) over the
+    last ``synth.slow_down`` m."""
+    assert traits.start is not None and traits.stand_y is not None
+    d = float(np.hypot(traits.wait_x - traits.start[0], traits.stand_y - traits.start[1]))
+    slow = min(cfg.synth.slow_down, d)
+    return ((d - slow) + slow * np.log(10.0)) / traits.speed
+
+
 @dataclass(frozen=True)
 class Decision:
     t: float
@@ -138,6 +151,7 @@ class Decision:
 YIELD_SPEED = 0.05  # [m/s] an AV this slow in front of a deciding pedestrian has stopped for them
 YIELD_DISTANCE = 15.0  # [m] ... when its front is this close to them
 YIELD_CLEAR = 0.5  # [m] ... and stands at least this far short of their path (not on it)
+STEP_OFF_RAMP = 1.0  # [s] an anticipating pedestrian reaches walking speed this long after stepping off
 YIELD_REPEAT = 2.0  # [s] a stopped AV offers the gap again this often while it waits
 
 
@@ -157,11 +171,16 @@ class TruePedestrian:
         decide_from: float | None = None,
         wait_sway: float | None = None,
         slow_down: float = 0.0,
+        anticipation: float = 0.0,
     ):
         """``decide_from``: the decision zone's start along x (default ``road.decision_zone_start``);
         ``wait_sway``: the velocity noise while standing, swaying about the spot where they stopped
         (default: ``pedestrian.motion_noise``, no pull back); ``slow_down``: within this distance
-        of their standing spot they slow down in proportion to it (default 0: full speed to it)."""
+        of their standing spot they slow down in proportion to it (default 0: full speed to it);
+        ``anticipation``: a standing pedestrian decides on the coming gap up to this long before it
+        starts (a lead drawn uniformly per gap) and, accepting, steps toward the road at once,
+        reaching walking speed in ``STEP_OFF_RAMP`` s; the decision is recorded when the gap starts,
+        with the features of that instant (default 0: decisions at gap starts, Assumption 3)."""
         self.cfg = cfg
         self.traits = traits
         self.frame = frame
@@ -172,6 +191,11 @@ class TruePedestrian:
         self._wait_sway = wait_sway  # None: standing still with the motion noise, no pull back to the spot
         self._spot: tuple[float, float] | None = None  # where they stopped
         self._slow_down = slow_down
+        self._anticipation = anticipation
+        self._lead: tuple[int, float] | None = None  # the AV whose passing is anticipated, and the lead drawn for it
+        self._pending: Decision | None = None  # decided ahead of the coming gap's start
+        self._stepping = 0.0  # how long they have been stepping off ahead of an accepted gap [s]
+        self._drift = np.zeros(2)  # walking: the slowly varying velocity drift (along, across the heading) [m/s]
         start = traits.start or (cfg.road.decision_zone_start - cfg.pedestrian.start_distance, cfg.road.sidewalk_y)
         self.x, self.y = start
         stand_y = self.y if traits.stand_y is None else traits.stand_y
@@ -217,13 +241,15 @@ class TruePedestrian:
         deciding = tr.intent and self.state in (State.APPROACH, State.WAIT) and self.in_decision_zone()
         if deciding and cfg.pedestrian.yield_offers_gap and not gap_started:
             gap_started = self._yielded_to(t, av_ids, av_x, av_v)
+        if deciding and self._anticipation > 0 and not gap_started and self.state == State.WAIT:
+            self._anticipate(t, av_ids, av_x, av_v)
         if gap_started and deciding:
             f = self.features(t, av_x, av_v)
-            mu = float(critical_gap_mean(cfg, f, self._lanes)) + tr.gap_offset
-            t_c = mu + cfg.pedestrian.critical_gap_sd * self._decision_rng.standard_normal()
-            accepted = bool(f[0] > t_c)
-            p_true = float(p_accept_true(cfg, f, self._lanes, tr.gap_offset))
-            decision = Decision(t, f, p_true, float(p_accept_true(cfg, f, self._lanes)), accepted)
+            if self._pending is not None:  # decided ahead: the outcome stands, the features are this instant's
+                decision, self._pending, self._lead = dataclasses.replace(self._pending, t=t, features=f), None, None
+            else:
+                decision = self._decide(t, f)
+            accepted = decision.accepted
             if accepted:
                 self.state, self.accepted_gap, self.walk_start = State.CROSS, float(f[0]), t
             elif self.x >= tr.wait_x:
@@ -232,6 +258,36 @@ class TruePedestrian:
             self._start_wait(t)
         self._move()
         return decision
+
+    def _decide(self, t: float, f: np.ndarray) -> Decision:
+        """Draw a critical gap and judge the gap of features ``f``."""
+        cfg, tr = self.cfg, self.traits
+        mu = float(critical_gap_mean(cfg, f, self._lanes)) + tr.gap_offset
+        t_c = mu + cfg.pedestrian.critical_gap_sd * self._decision_rng.standard_normal()
+        p_true = float(p_accept_true(cfg, f, self._lanes, tr.gap_offset))
+        return Decision(t, f, p_true, float(p_accept_true(cfg, f, self._lanes)), bool(f[0] > t_c))
+
+    def _anticipate(self, t: float, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> None:
+        """``anticipation``: once the AV about to pass is within this gap's lead of passing, judge
+        the gap behind it (at the speeds of now) and, accepting, start stepping off."""
+        cfg = self.cfg
+        ped_x = self.frame.x(self.x)
+        mask = not_passed(cfg, av_x, ped_x)
+        if self._pending is not None or not mask.any():
+            return
+        i = int(np.argmin(np.where(mask, av_x, np.inf)))
+        if self._lead is None or self._lead[0] != int(av_ids[i]):
+            self._lead = (int(av_ids[i]), float(self._anticipation * self._decision_rng.random()))
+        v = float(av_v[i])
+        to_pass = (av_x[i] + cfg.vehicle.length / 2 - ped_x) / v if v > 1e-3 else np.inf
+        if to_pass > self._lead[1]:
+            return
+        behind = mask.copy()
+        behind[i] = False
+        gap = gap_duration(cfg, av_x[behind], av_v[behind], ped_x) - to_pass if behind.any() else cfg.pedestrian.max_gap
+        wait = 0.0 if self.wait_start is None else t - self.wait_start
+        f = feature_vector(cfg, max(gap, 0.0), wait + to_pass, self.x, self.y, self._speed.speed())
+        self._pending = self._decide(t, f)
 
     def _yielded_to(self, t: float, av_ids: np.ndarray, av_x: np.ndarray, av_v: np.ndarray) -> bool:
         """``pedestrian.yield_offers_gap``: the nearest AV that has not passed has come to rest short
@@ -255,6 +311,22 @@ class TruePedestrian:
             self._yielding = (av, t)
         return offered
 
+    def _drifted(self, vx: float, vy: float) -> tuple[float, float]:
+        """``pedestrian.walk_drift_sd``: the walking velocity plus an Ornstein-Uhlenbeck drift along
+        and across the direction of walking (real walkers weave and change pace); on the sidewalk
+        the drift never carries them past the curb (it turns back there)."""
+        p, cfg = self.cfg.pedestrian, self.cfg
+        decay = np.exp(-cfg.dt / p.walk_drift_tau)
+        self._drift = decay * self._drift + p.walk_drift_sd * np.sqrt(1 - decay**2) * self._motion_rng.standard_normal(2)
+        speed = float(np.hypot(vx, vy))
+        ux, uy = (vx / speed, vy / speed) if speed > 1e-9 else (1.0, 0.0)
+        dvx, dvy = self._drift[0] * ux - self._drift[1] * uy, self._drift[0] * uy + self._drift[1] * ux
+        edge = cfg.road.near_curb_y - p.body_size / 2
+        if self.y <= edge < self.y + cfg.dt * (vy + dvy) and dvy > 0:  # would step off the sidewalk: turn back
+            self._drift[1] = -self._drift[1]
+            dvx, dvy = self._drift[0] * ux - self._drift[1] * uy, self._drift[0] * uy + self._drift[1] * ux
+        return vx + dvx, vy + dvy
+
     def _start_wait(self, t: float) -> None:
         if self.state != State.WAIT:
             self.state, self.wait_start = State.WAIT, t
@@ -269,6 +341,9 @@ class TruePedestrian:
             vx, vy = s * self._heading[0], s * self._heading[1]
             if not self.traits.intent and self.x > road.decision_zone_end:
                 self.state = State.WALK_AWAY
+        elif self.state == State.WAIT and self._pending is not None and self._pending.accepted:
+            self._stepping += cfg.dt  # stepping off ahead of the gap they have accepted
+            vx, vy = 0.0, s * min(self._stepping / STEP_OFF_RAMP, 1.0)
         elif self.state == State.WAIT:
             vx, vy = 0.0, 0.0
             if self._wait_sway is not None:  # sway about the spot where they stopped
@@ -280,6 +355,8 @@ class TruePedestrian:
                 self.state, vx, vy = State.WALK_AWAY, s, 0.0
         else:
             vx, vy = s, 0.0
+        if self.state in (State.APPROACH, State.WALK_AWAY) and cfg.pedestrian.walk_drift_sd > 0:
+            vx, vy = self._drifted(vx, vy)
         noise = self._motion_rng.normal(0.0, noise_sd, size=2)
         self.vx, self.vy = vx + noise[0], vy + noise[1]
         self.x += cfg.dt * self.vx

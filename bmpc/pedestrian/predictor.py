@@ -111,6 +111,18 @@ class Tracker:
         return (self._Fk @ self.kf.P @ self._Fk.transpose(0, 2, 1) + self._Qk)[:, :2, :2]
 
 
+def curb_bounded(cfg: Config, rects: np.ndarray, mean: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """Own-frame rectangles whose road-side edge, in rows that are not crossing and whose mean is on
+    the sidewalk, stops at the curb (plus half the body: someone at the curb's edge); a crossing
+    mode, or a pedestrian already on the road, keeps the full growth."""
+    half = cfg.pedestrian.body_size / 2
+    curb = cfg.road.near_curb_y
+    bounded = (states != int(State.CROSS)) & (mean[:, 1] <= curb)
+    out = rects.copy()
+    out[:, 3] = np.where(bounded, np.minimum(rects[:, 3], np.maximum(curb + half, mean[:, 1] + half)), rects[:, 3])
+    return out
+
+
 def rectangles(cfg: Config, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """Over-approximated rectangles (N, 4): mean +- k sigma + half the body size, per axis."""
     sd = np.sqrt(np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1))
@@ -305,8 +317,9 @@ class Predictor:
         if p.rectangle_growth == "isotropic":  # as a plain CV filter: the walking speed's uncertainty both ways
             sx = sy = np.where(along_x | crossing, p.speed_sd_along, p.speed_sd_wait)
         else:
-            sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
-            sy = np.where(crossing, p.speed_sd_along, np.where(along_x, p.speed_sd_cross, p.speed_sd_wait))
+            across = p.drift_sd if p.rectangle_growth == "drift" else p.speed_sd_cross
+            sx = np.where(along_x, p.speed_sd_along, np.where(crossing, across, p.speed_sd_wait))
+            sy = np.where(crossing, p.speed_sd_along, np.where(along_x, across, p.speed_sd_wait))
         cov = np.repeat(self._tracker.kf.P[None, :2, :2], len(states), axis=0)
         if p.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
             sx = np.sqrt(sx**2 + np.where(along_x, self._tracker.kf.P[2, 2], 0.0))
@@ -374,7 +387,10 @@ class Predictor:
 
         def mode(name: str, prob: float, mean: np.ndarray, states: np.ndarray) -> Mode:
             cov = self._mode_cov(states)
-            return Mode(name, prob, states, mean, cov, rectangles(cfg, mean, cov))
+            rects = rectangles(cfg, mean, cov)
+            if cfg.predictor.rectangle_growth == "drift":  # on the sidewalk the drift toward the road stops at the curb
+                rects = curb_bounded(cfg, rects, mean, states)
+            return Mode(name, prob, states, mean, cov, rects)
 
         for name, k0, p in branches:
             prob = remaining * p

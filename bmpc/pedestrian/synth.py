@@ -5,11 +5,14 @@ a stream of AVs (moving and leaving by ``bmpc.vehicle``) passes at constant spee
 sessions the traffic never yields. Sampled at 1/dt = 10 Hz. The conditions are ``synth.traffic``:
 
 - ``"study"`` (default), the VR study's: gaps drawn from the study's offered gaps
-  (``traffic.StudyTraffic``; half the sessions open with a 4-5.5 s gap while the pedestrian
-  approaches); pedestrians who all mean to cross, appear 2.5-11.5 m before the crosswalk, decide on
-  every gap from there on, walk (slowing down over the last 1.25 m) to a standing spot 0.3-2.2 m
-  from the curb or just on the road (``behaviour.draw_study_traits``), sway while they stand, for
-  up to ``synth.time_cap``. This is what a gap model must see to transfer to real decisions;
+  (``traffic.StudyTraffic``; a third of the sessions open with a 4-6 s gap that starts 4.5-11.5 s
+  before the pedestrian reaches their spot, so while they still approach); pedestrians who all
+  mean to cross, appear 2.5-11.5 m before the crosswalk, decide on every gap from there on, walk
+  (slowing down over the last 1.25 m) to a standing spot log-normally about 0.78 m from the curb
+  (up to 3 m) or just on the road (``behaviour.draw_study_traits``), sway while they stand, decide
+  on a coming gap up to ``synth.anticipation`` s before it starts and, accepting, step off at once
+  (so the features at the gap's start show it, as the study's do), for up to ``synth.time_cap``.
+  This is what a gap model must see to transfer to real decisions;
 - ``"table2"``: the simulation's (Table II's stream, the sidewalk of "The world",
   ``sim.time_cap``), which ``eval-ped`` uses to judge the predictor where it is used.
 
@@ -30,7 +33,7 @@ from rich.progress import track
 from bmpc.config import Config
 from bmpc.errors import InputError
 from bmpc.io import atomic_path
-from bmpc.pedestrian.behaviour import TruePedestrian, draw_study_traits, draw_traits
+from bmpc.pedestrian.behaviour import TruePedestrian, arrival_time, draw_study_traits, draw_traits
 from bmpc.pedestrian.features import FEATURES
 from bmpc.seeding import streams
 from bmpc.traffic import StudyTraffic, TrafficStream
@@ -63,10 +66,17 @@ def run_session(
     rng = streams(seed, index)
     if (conditions or cfg.synth.traffic) == "study":
         sy = cfg.synth
-        stream: StudyTraffic | TrafficStream = StudyTraffic(cfg, rng.traffic)
         traits = draw_study_traits(cfg, rng.traits)
+        stream: StudyTraffic | TrafficStream = StudyTraffic(cfg, rng.traffic, arrival_time(cfg, traits))
         ped = TruePedestrian(
-            cfg, traits, rng.motion, rng.decision, decide_from=-sy.approach_max, wait_sway=sy.wait_sway, slow_down=sy.slow_down
+            cfg,
+            traits,
+            rng.motion,
+            rng.decision,
+            decide_from=-sy.approach_max,
+            wait_sway=sy.wait_sway,
+            slow_down=sy.slow_down,
+            anticipation=sy.anticipation,
         )
         time_cap = sy.time_cap
     else:
