@@ -215,7 +215,7 @@ class Predictor:
         "mode uncertainty growth: 'along' the walking direction (speed_sd_along, speed_sd_cross), 'isotropic' (speed_sd_along both "
         "ways) or 'drift' (speed_sd_along along, drift_sd across, the drift toward the road clipped at the curb outside crossing modes)",
     )
-    drift_sd: float = _f(0.15, 0, 5, "with rectangle_growth = 'drift': velocity uncertainty across the walking direction [m/s]")
+    drift_sd: float = _f(0.18, 0, 5, "with rectangle_growth = 'drift': velocity uncertainty across the walking direction [m/s]")
     default_speed: float = _f(1.25, 0.1, 3, "walking speed assumed before any is observed [m/s]")
     speed_bound: float = _f(1.5, 0.1, 10, "walking speeds seen are clipped to [pedestrian.speed_min, this] (Table II's 1.5) [m/s]")
     # Beyond the paper (off by default; the careful profile turns them on):

@@ -347,7 +347,7 @@ def _tracks(tracks: Path | None, sessions: Path | None) -> tuple[object, Path]:
     if tracks is not None:
         return load_tracks(tracks), tracks
     assert sessions is not None
-    return session_tracks(read_parquet(sessions / TRAJECTORY_FILE, ("session", "t", "x", "y"), finite=("t", "x", "y"))), sessions
+    return session_tracks(read_parquet(sessions / TRAJECTORY_FILE, ("session", "t", "x", "y", "state"), finite=("t", "x", "y"))), sessions
 
 
 @app.command("eval-predictor")

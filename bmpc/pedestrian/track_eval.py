@@ -1,8 +1,9 @@
 """The predictor's motion model judged on tracks: real ones (``tracks``) or bmpc's synthesized sessions.
 
 Windows. Along every track (at ``dt``), a window starts every ``STRIDE_S`` = 0.4 s: ``obs`` seconds
-observed, then ``horizon`` seconds predicted, judged at the 2.5 Hz instants (every 0.4 s after the
-last observation; 12 of them for 4.8 s), as the trajectory-prediction literature does. Each window
+observed, then ``horizon`` seconds predicted: ADE, FDE and NLL at the 2.5 Hz instants (every 0.4 s
+after the last observation; 12 of them for 4.8 s), as the trajectory-prediction literature does,
+coverage at ``COVERAGE_AT_S`` (the steps at 1, 2, 3 and 4.8 s). Each window
 is turned so that its observed displacement points along +x (bmpc's predictor, too, works in a
 frame where the pedestrian walks toward +x) and filtered by the predictor's constant-velocity
 ``Tracker`` (filterpy), which gives the mean path (position + velocity t) and the covariances.
@@ -38,6 +39,7 @@ import pandas as pd
 from bmpc.config import Config
 from bmpc.errors import InputError
 from bmpc.pedestrian.predictor import Tracker
+from bmpc.pedestrian.states import State
 
 STRIDE_S = 0.4  # [s] windows start, and are judged, at 2.5 Hz
 COVERAGE_AT_S = (1.0, 2.0, 3.0, 4.8)
@@ -49,12 +51,17 @@ class Windows:
     """Every window's errors and covariances, in the window's turned frame."""
 
     scene: np.ndarray  # (W,) str
-    ts: np.ndarray  # (H,) [s] judged instants after the last observation
+    ts: np.ndarray  # (H,) [s] every step after the last observation, up to the horizon
     err: np.ndarray  # (W, H, 2) true - filter mean
     err_base: np.ndarray  # (W, H, 2) true - last-displacement baseline
     p_pos: np.ndarray  # (W, 2, 2) the filter's position covariance at the last observation
     p_filter: np.ndarray  # (W, H, 2, 2) the filter's own propagated covariance
     vel: np.ndarray  # (W, 2) the filter's velocity at the last observation
+
+    @property
+    def instants(self) -> np.ndarray:
+        """Indices of the 2.5 Hz instants (every ``STRIDE_S``), where ADE, FDE and NLL are judged."""
+        return np.nonzero(np.isclose(np.round(self.ts / STRIDE_S) * STRIDE_S, self.ts, atol=1e-6))[0]
 
     def select(self, mask: np.ndarray) -> Windows:
         return Windows(
@@ -66,12 +73,12 @@ def windows(cfg: Config, tracks: pd.DataFrame, obs_s: float = 3.2, horizon_s: fl
     """Cut ``tracks`` (``scene, track, t, x, y`` at ``cfg.dt``) into windows and filter each."""
     dt = cfg.dt
     n_obs, stride = round(obs_s / dt), round(STRIDE_S / dt)
-    n_h = round(horizon_s / STRIDE_S)
-    if n_obs < 2 or n_h < 1:
+    n_ahead = round(horizon_s / dt)
+    if n_obs < 2 or n_ahead < stride:
         raise InputError(f"--obs {obs_s} and --horizon {horizon_s}: need at least 2 observed steps and one 0.4 s instant")
     if horizon_s > cfg.horizon_s + 1e-9:
         raise InputError(f"--horizon {horizon_s} is beyond the predictor's horizon ({cfg.horizon_s:g} s)")
-    ahead = stride * np.arange(1, n_h + 1)  # steps after the last observation
+    ahead = np.arange(1, n_ahead + 1)  # steps after the last observation
     rows = ahead - 1  # Tracker.horizon_cov row k is t + (k+1) dt
     out: dict[str, list] = {k: [] for k in ("scene", "err", "err_base", "p_pos", "p_filter", "vel")}
     for (scene, _), g in tracks.groupby(["scene", "track"], sort=True):
@@ -157,6 +164,7 @@ def _nll(err_w: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 
 def _horizon_index(ts: np.ndarray) -> list[int]:
+    """Indices of ``COVERAGE_AT_S`` within the horizon."""
     return [int(np.argmin(np.abs(ts - h))) for h in COVERAGE_AT_S if h <= ts[-1] + 1e-9]
 
 
@@ -172,7 +180,8 @@ def summarize(cfg: Config, w: Windows, overrides: dict[str, tuple[float, float]]
     rows = []
     for scene in sorted(set(w.scene)):
         m = w.scene == scene
-        dist, base = np.hypot(*np.moveaxis(w.err[m], -1, 0)), np.hypot(*np.moveaxis(w.err_base[m], -1, 0))
+        j = w.instants
+        dist, base = np.hypot(*np.moveaxis(w.err[m][:, j], -1, 0)), np.hypot(*np.moveaxis(w.err_base[m][:, j], -1, 0))
         row: dict[str, object] = {
             "scene": scene,
             "windows": int(m.sum()),
@@ -187,13 +196,12 @@ def summarize(cfg: Config, w: Windows, overrides: dict[str, tuple[float, float]]
                 row[f"{g}_cov_{w.ts[i]:g}s"] = float(inside[:, i].mean())
             sd = np.sqrt(np.stack([cov[m][:, -1, 0, 0], cov[m][:, -1, 1, 1]], axis=-1))
             row[f"{g}_area_m2"] = float(np.mean((2 * k * sd).prod(axis=-1)))
-            row[f"{g}_nll"] = float(_nll(err_w[m], cov[m]).mean())
+            row[f"{g}_nll"] = float(_nll(err_w[m][:, j], cov[m][:, j]).mean())
         rows.append(row)
     table = pd.DataFrame(rows)
-    mean = table.drop(columns="scene").mean(numeric_only=True)
+    mean = {"scene": "mean over scenes", **table.drop(columns="scene").mean(numeric_only=True).to_dict()}
     mean["windows"] = int(table["windows"].sum())
-    mean["scene"] = "mean over scenes"
-    return pd.concat([table, mean.to_frame().T], ignore_index=True)
+    return pd.concat([table, pd.DataFrame([mean])], ignore_index=True)
 
 
 def fit_growth(cfg: Config, w: Windows, target: float, grid: np.ndarray | None = None) -> tuple[float, float]:
@@ -245,8 +253,16 @@ def leave_one_scene_out(cfg: Config, w: Windows, target: float) -> pd.DataFrame:
 
 
 def session_tracks(traj: pd.DataFrame) -> pd.DataFrame:
-    """Synthesized sessions (``trajectories.parquet``) as tracks: one per session, scene "synthesized"."""
-    return pd.DataFrame({"scene": "synthesized", "track": traj["session"], "t": traj["t"], "x": traj["x"], "y": traj["y"]})
+    """Synthesized sessions (``trajectories.parquet``) as tracks of walking: the stretches in which a
+    pedestrian walks along the sidewalk (Approach, Walk away), one track each, scene "synthesized"
+    (standing, crossing and the turns between them are the automaton's job, and real tracks of
+    free walking have none of them)."""
+    walking = traj["state"].isin([int(State.APPROACH), int(State.WALK_AWAY)]).to_numpy()
+    session = traj["session"].to_numpy()
+    start = np.r_[True, (session[1:] != session[:-1]) | (walking[1:] != walking[:-1])]
+    track = np.cumsum(start) - 1
+    out = pd.DataFrame({"scene": "synthesized", "track": track, "t": traj["t"], "x": traj["x"], "y": traj["y"]})
+    return out[walking].reset_index(drop=True)
 
 
 def display(table: pd.DataFrame) -> pd.DataFrame:
