@@ -82,7 +82,7 @@ class Vehicle:
     v_ref: float = _f(16.0, 1.0, 50.0, "speed limit v_ref [m/s]")
     v_min: float = _f(0.0, 0.0, 0.0, "hard speed bound, lower [m/s]")
     v_max: float = _f(50.0, 1.0, 100.0, "hard speed bound, upper [m/s]")
-    a_min_comf: float = _f(-5.0, -20, 0, "comfortable deceleration limit d_comf [m/s^2]")
+    a_min_comf: float = _f(-5.0, -20, -0.1, "comfortable deceleration limit d_comf (the headway check brakes with it) [m/s^2]")
     a_max_comf: float = _f(2.0, 0, 20, "comfortable acceleration limit a_comf [m/s^2]")
     a_min_hard: float = _f(-10.0, -30, 0, "hard acceleration bound, lower [m/s^2]")
     a_max_hard: float = _f(10.0, 0, 30, "hard acceleration bound, upper [m/s^2]")

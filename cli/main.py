@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -52,6 +51,13 @@ def _controllers(name: str) -> tuple[str, ...]:
     return choices[name]
 
 
+def _json(obj: object) -> bytes:
+    """Valid JSON (NaN and infinities as null)."""
+    from bmpc.io import json_bytes
+
+    return json_bytes(obj)
+
+
 def print_table(title: str, columns: list[str], rows: list[list[object]]) -> None:
     table = Table(title=title)
     for c in columns:
@@ -91,6 +97,9 @@ def _metrics_table(metrics: dict, title: str = "Gap acceptance, held-out") -> No
     m = metrics["model"]
     if truth is None:
         out.print(f"selected: {metrics['selected']}; {metrics.get('note', 'no ground truth')}")
+        return
+    if m["roc_auc"] is None or truth["roc_auc"] is None:
+        out.print(f"selected: {metrics['selected']}; ROC AUC undefined: {m.get('roc_auc_undefined', 'one outcome only')}")
         return
     out.print(
         f"selected: {metrics['selected']}; Brier {100 * (m['brier'] / truth['brier'] - 1):+.1f} % vs the behaviour given the features "
@@ -145,7 +154,7 @@ def _eval_gap_model(cfg: Config, gap_model, folder: Path, out_file: Path) -> Non
     figure = out_file.with_suffix(".png")
     fig_acceptance(bins, figure, f"Acceptance vs gap, all decisions of {folder}")
     result = {"data": str(folder), "n": len(df), "scores": scores, "acceptance": bins}
-    write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
+    write_bytes_atomic(out_file, _json(result))
     out.print(f"wrote {out_file} and {figure}")
 
 
@@ -262,7 +271,7 @@ def train_ped(
     with out.status("training (grid search, grouped 5-fold CV)..."):
         model, metrics = train(df, seed=seed)
     save_model(model, out_dir / MODEL_FILE)
-    write_bytes_atomic(out_dir / METRICS_FILE, json.dumps(metrics, indent=2).encode())
+    write_bytes_atomic(out_dir / METRICS_FILE, _json(metrics))
     fig_acceptance(metrics["acceptance"], out_dir / ACCEPTANCE_FILE, f"Acceptance vs gap, held-out decisions of {folder}")
     _metrics_table(metrics)
     out.print(f"wrote {out_dir / MODEL_FILE}, {out_dir / METRICS_FILE} and {out_dir / ACCEPTANCE_FILE}")
@@ -311,7 +320,7 @@ def eval_ped(
     )
     ms = np.asarray(times) * 1e3
     out.print(f"predict call: median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms over {len(ms)} calls")
-    write_bytes_atomic(out_file, json.dumps({"horizons": table.to_dict(orient="records")}, indent=2).encode())
+    write_bytes_atomic(out_file, _json({"horizons": table.to_dict(orient="records")}))
 
 
 @app.command("import-tracks")
@@ -597,7 +606,7 @@ def bench_cmd(
             out.print(f"  n/a    {name}: no such steps in this scenario set")
         else:
             out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {t['value']:.3g}")
-    write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
+    write_bytes_atomic(out_file, _json(result))
     out.print(f"wrote {out_file}")
 
 
@@ -623,7 +632,7 @@ def _bench_crowd(cfg: Config, gap_model, ks: tuple[int, ...], n: int, out_file: 
     print_table(f"B-MPC per control step (ms), {result['scenario']['source']}", columns, rows)
     for name, t in result["targets"].items():
         out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {t['value']:.3g}")
-    write_bytes_atomic(out_file, json.dumps(result, indent=2).encode())
+    write_bytes_atomic(out_file, _json(result))
     out.print(f"wrote {out_file}")
 
 

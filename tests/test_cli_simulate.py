@@ -148,3 +148,37 @@ def test_remote_cluster_survives_a_killed_worker(tmp_path, model_file):
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 proc.kill()
+
+
+GOOD_MANIFEST = {"config_hash": "0123456789abcdef", "config": {}, "seed": 0, "n": 2, "controllers": ["bmpc", "baseline"]}
+
+
+@pytest.mark.parametrize(
+    ("manifest", "words"),
+    [
+        ([], ["JSON object"]),
+        ({**GOOD_MANIFEST, "n": "abc"}, ["'n'"]),
+        ({**GOOD_MANIFEST, "config": None}, ["'config'"]),
+        ({**GOOD_MANIFEST, "seed": "0"}, ["'seed'"]),
+        ({**GOOD_MANIFEST, "seed": True}, ["'seed'"]),
+        ({**GOOD_MANIFEST, "controllers": ["mpc"]}, ["'controllers'"]),
+    ],
+)
+def test_a_malformed_manifest_is_one_line(tmp_path, manifest, words):
+    # issue 24, case 6: these used to give tracebacks, or "run with --seed 0, this run has --seed 0"
+    from bmpc.errors import InputError
+    from bmpc.sim.runner import read_manifest
+
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match=r"manifest\.json") as err:
+        read_manifest(tmp_path)
+    assert all(w in str(err.value) for w in words) and "\n" not in str(err.value)
+
+
+def test_resume_onto_a_malformed_manifest_is_refused(tmp_path, model_file):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "manifest.json").write_text(json.dumps({**GOOD_MANIFEST, "seed": "zero"}))
+    proc = run_cli("simulate", "--n", "1", "--out", str(run), "--model", str(model_file), "--resume")
+    assert_user_error(proc, "manifest.json", "'seed'")
+    assert not (run / "recordings").exists()

@@ -1,6 +1,8 @@
 import pytest
 
 from bmpc.config import Config, ConfigError, config_hash, differences, from_dict, load_config, to_dict
+from bmpc.pedestrian.gap_model import save_model
+from tests.conftest import assert_user_error, run_cli
 
 
 def test_defaults_are_table_ii(cfg):
@@ -93,3 +95,20 @@ def test_differences_name_changed_and_new_keys():
     new = to_dict(load_config(None, {"view.x_min": -30.0}))
     assert differences(old, new) == ["mpc.w_speed=0.01", "mpc.crosswalk_clearance=1.0 (new)"]
     assert differences(new, new) == []
+
+
+def test_a_zero_comfortable_deceleration_is_refused_not_divided_by(tmp_path):
+    # issue 24, case 2: the headway check brakes with a_min_comf; 0 used to raise ZeroDivisionError
+    proc = run_cli("simulate", "--n", "1", "--out", str(tmp_path / "z"), "--set", "vehicle.a_min_comf=0")
+    assert_user_error(proc, "vehicle.a_min_comf")
+    assert not (tmp_path / "z").exists()
+
+
+def test_eval_ped_refuses_a_horizon_shorter_than_it_judges(tmp_path, model):
+    # issue 24, case 2: horizon_steps = 5 used to raise IndexError
+    save_model(model, tmp_path / "m.skops")
+    proc = run_cli(
+        "eval-ped", "--sessions", "3", "--model", str(tmp_path / "m.skops"), "--out", str(tmp_path / "e.json"), "--set", "horizon_steps=5"
+    )
+    assert_user_error(proc, "horizon_steps")
+    assert not (tmp_path / "e.json").exists()

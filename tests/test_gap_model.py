@@ -67,3 +67,17 @@ def test_a_feature_that_barely_varies_is_refused(dataset):
     dec["curb_distance_m"] = 0.5 + 0.03 * np.random.default_rng(0).standard_normal(len(dec))  # the old sidewalk
     with pytest.raises(InputError, match=r"'curb_distance_m' barely varies \(SD 0.0299 m < 0.05 m\)"):
         train(dec)
+
+
+def test_metrics_stay_valid_json_when_a_metric_is_undefined():
+    # issue 24, case 15: one outcome only -> ROC AUC undefined: null with the reason, never NaN
+    import json
+
+    from bmpc.io import json_bytes
+    from bmpc.pedestrian.gap_model import score
+
+    s = score(np.ones(20, dtype=bool), np.full(20, 0.7))
+    assert s["roc_auc"] is None and "one outcome" in s["roc_auc_undefined"]
+    text = json_bytes({"model": s, "other": float("nan"), "inf": [np.float64("inf")]}).decode()
+    back = json.loads(text)  # the standard parser accepts it: no NaN token anywhere
+    assert "NaN" not in text and back["other"] is None and back["inf"] == [None]

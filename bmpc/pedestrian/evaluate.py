@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from bmpc.config import Config
+from bmpc.errors import InputError
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.pedestrian.predictor import ConstantVelocityPredictor, Predictor
 from bmpc.pedestrian.states import State
@@ -28,6 +29,11 @@ def _inside(rect: np.ndarray, p: np.ndarray) -> bool:
 
 def evaluate_sessions(cfg: Config, model: GapModel, traj: pd.DataFrame, rng: np.random.Generator) -> tuple[pd.DataFrame, list[float]]:
     """Per (session, horizon, predictor) sums; also the wall time of every hybrid ``update`` [s]."""
+    if cfg.horizon_s + 1e-9 < max(HORIZONS_S):
+        raise InputError(
+            f"horizon_steps = {cfg.horizon_steps} gives a {cfg.horizon_s:g} s horizon; eval-ped judges the predictor at "
+            f"{', '.join(f'{h:g}' for h in HORIZONS_S)} s, so it needs horizon_steps >= {round(max(HORIZONS_S) / cfg.dt)}"
+        )
     ks = [round(h / cfg.dt) - 1 for h in HORIZONS_S]
     records, call_times = [], []
     for session, g in traj.groupby("session", sort=True):

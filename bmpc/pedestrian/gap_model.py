@@ -121,9 +121,11 @@ def _reliability(y: np.ndarray, p: np.ndarray, bins: int = 10) -> list[dict[str,
 def score(y: np.ndarray, p: np.ndarray) -> dict[str, Any]:
     """Held-out accuracy, ROC AUC, Brier score, log loss and a 10-bin reliability table."""
     p = np.clip(p, 1e-12, 1 - 1e-12)
+    both = len(np.unique(y)) == 2  # ROC AUC needs both outcomes
     return {
         "accuracy": float(accuracy_score(y, p >= 0.5)),
-        "roc_auc": float(roc_auc_score(y, p)),
+        "roc_auc": float(roc_auc_score(y, p)) if both else None,
+        **({} if both else {"roc_auc_undefined": "the decisions scored have only one outcome"}),
         "brier": float(brier_score_loss(y, p)),
         "log_loss": float(log_loss(y, p, labels=[False, True])),
         "reliability": _reliability(y.astype(float), p),
