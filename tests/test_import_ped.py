@@ -167,6 +167,9 @@ def test_train_and_eval_commands_on_imported_data(tmp_path):
         ("cell", ["row 3", "'Cumulative Wait time'", "not a number"]),
         ("no-accepted", ["no accepted gap"]),
         ("not-a-workbook", ["not an Excel workbook"]),
+        ("negative-gap", ["row 2", "'WCExpectedGapStartGap'", "below 0"]),
+        ("negative-wait", ["row 4", "'Cumulative Wait time'", "below 0"]),
+        ("boolean", ["row 3", "'Pedestrian Speed Start Gap'", "boolean"]),
     ],
 )
 def test_bad_workbooks(tmp_path, case, words):
@@ -179,6 +182,15 @@ def test_bad_workbooks(tmp_path, case, words):
     elif case == "cell":
         rows = [list(r) for r in SMALL]
         rows[1][5] = "n/a"
+        _workbook(path, rows)
+    elif case in ("negative-gap", "negative-wait", "boolean"):  # issue 24, case 14: imported silently before
+        rows = [list(r) for r in SMALL]
+        row, column, value = {
+            "negative-gap": (0, 4, -2.5),
+            "negative-wait": (2, 5, -1e6),
+            "boolean": (1, COLUMNS.index("Pedestrian Speed Start Gap"), True),
+        }[case]
+        rows[row][column] = value
         _workbook(path, rows)
     elif case == "no-accepted":
         _workbook(path, [[*r[:3], 0, *r[4:]] for r in SMALL])

@@ -81,17 +81,36 @@ def _read_sheet(path: Path, sheet: str) -> pd.DataFrame:
     with sheets:
         if sheet not in sheets.sheet_names:
             raise InputError(f"{path}: no sheet {sheet!r} (sheets: {', '.join(map(repr, sheets.sheet_names))})")
-        return pd.read_excel(sheets, sheet_name=sheet)
+        return pd.read_excel(sheets, sheet_name=sheet, dtype=object)  # object: a TRUE cell stays a boolean, not 1.0
 
 
-def _numeric(path: Path, sheet: str, df: pd.DataFrame, column: str) -> np.ndarray:
+VR_MINIMUM = {
+    "gap_s": 0.0,
+    "wait_time_s": 0.0,
+    "speed_mps": 0.0,
+    "actual_gap_s": 0.0,
+    "vehicle_speed_mps": 0.0,
+}  # lowest value that means something
+
+
+def _numeric(path: Path, sheet: str, df: pd.DataFrame, column: str, minimum: float | None = None) -> np.ndarray:
+    """A column's numbers; an empty, non-numeric or boolean cell (TRUE would read as 1), or one below
+    ``minimum``, is one line naming the row and column."""
     raw = df[column]
+    flags = np.nonzero(raw.map(lambda v: isinstance(v, bool | np.bool_)).to_numpy())[0]
+    if len(flags):
+        i = int(flags[0])
+        raise InputError(f"{path}: sheet {sheet!r}, row {i + 2}, column {column!r}: a boolean ({raw.iloc[i]!r}), not a number")
     values = pd.to_numeric(raw, errors="coerce")
     bad = np.nonzero(~np.isfinite(values.to_numpy(dtype=float)))[0]
     if len(bad):
         i = int(bad[0])
         raise InputError(f"{path}: sheet {sheet!r}, row {i + 2}, column {column!r}: not a number ({raw.iloc[i]!r})")
-    return values.to_numpy(dtype=float)
+    out = values.to_numpy(dtype=float)
+    if minimum is not None and (out < minimum).any():
+        i = int(np.nonzero(out < minimum)[0][0])
+        raise InputError(f"{path}: sheet {sheet!r}, row {i + 2}, column {column!r}: {out[i]:g} is below {minimum:g}")
+    return out
 
 
 def import_vr_gapwise(path: Path) -> tuple[pd.DataFrame, dict]:
@@ -117,7 +136,9 @@ def import_vr_gapwise(path: Path) -> tuple[pd.DataFrame, dict]:
     crossing = pd.MultiIndex.from_frame(df[list(VR_KEYS)].astype(str))
     session = pd.factorize(crossing)[0].astype(np.int32)
     subject = df["SubjectID"]
-    group = subject.astype(np.int64) if pd.api.types.is_integer_dtype(subject) else subject.astype(str)
+    as_number = pd.to_numeric(subject, errors="coerce")  # read as objects: whole numbers become int64 groups
+    whole = bool(as_number.notna().all() and (as_number == np.round(as_number)).all())
+    group = as_number.astype(np.int64) if whole else subject.astype(str)
     out = pd.DataFrame({"session": session, "group": group.to_numpy()})
     read_from: dict[str, str] = {}
     for name, column in VR_COLUMNS.items():
@@ -128,7 +149,7 @@ def import_vr_gapwise(path: Path) -> tuple[pd.DataFrame, dict]:
                 raise InputError(f"{path}: sheet {VR_SHEET!r}: column {column!r} must be the first of {len(VR_SUBCOLUMNS)} sub-columns")
             source_column = df.columns[first + VR_SUBCOLUMN]
             read_from[name] = f"{column} [sub-column {VR_SUBCOLUMN + 1} of {len(VR_SUBCOLUMNS)}: {VR_SUBCOLUMNS[VR_SUBCOLUMN]}]"
-        out[name] = _numeric(path, VR_SHEET, df, source_column)
+        out[name] = _numeric(path, VR_SHEET, df, source_column, VR_MINIMUM.get(name))
     # The wait when the gap started: the previous gap's cumulative wait in the same crossing.
     cumulative = out["wait_time_s"].to_numpy()
     previous = pd.Series(cumulative).groupby(session).shift(1).fillna(0.0).to_numpy()
