@@ -129,8 +129,9 @@ def test_no_plan_passes_within_the_clearance_of_a_pedestrian_on_the_road(x_ped, 
         assert plan.accel <= 1e-9
         return
     assert (plan.x[1:] - REACH >= rect[:, 1] - 1e-5).all()
-    # the paper's formulation passes the same pedestrian (the clearance is what holds the AV back)
-    if v > 8 and gap > 0.2:
+    # the paper's formulation passes the same pedestrian (the clearance is what holds the AV back),
+    # where its horizon reaches them at the speed it has
+    if v > 8 and gap > 0.2 and ahead + 1.0 < v * CAREFUL.horizon_s:
         paper = BMPC(Config()).plan(ego, [rect])
         assert (paper.x[1:] - REACH < rect[:, 1]).any()
 
