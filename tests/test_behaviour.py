@@ -1,5 +1,8 @@
+import dataclasses
+
 import numpy as np
 
+from bmpc.config import Config
 from bmpc.pedestrian.behaviour import Traits, TruePedestrian, critical_gap_mean, draw_traits, p_accept_true, population_sd
 from bmpc.pedestrian.features import FEATURES
 from bmpc.pedestrian.states import State
@@ -141,3 +144,24 @@ def test_anticipating_pedestrians_step_off_before_an_accepted_gap(cfg):
 def test_anticipating_pedestrians_stand_still_before_a_rejected_gap(cfg):
     d, moved = _wait_for_gap(cfg, 3, 10.0, anticipation=1.0)  # under 1 s: rejected
     assert not d.accepted and abs(moved) < 0.05 and d.features[4] < 0.1
+
+
+def test_walk_drift_never_carries_a_walker_off_either_sidewalk():
+    # pedestrian.walk_drift_sd: a strong drift, walkers on the near sidewalk (approaching, no intent)
+    # and on the far one (walking away): their bodies stay off the road
+    base = Config()
+    cfg = dataclasses.replace(base, pedestrian=dataclasses.replace(base.pedestrian, walk_drift_sd=0.6, walk_drift_tau=4.0))
+    half, near, far = cfg.pedestrian.body_size / 2, cfg.road.near_curb_y, cfg.road.far_curb_y
+    for seed in range(20):
+        rng = streams(seed, 0)
+        ped = TruePedestrian(cfg, Traits(speed=1.3, intent=False, wait_x=0.0), rng.motion, rng.decision)
+        away = TruePedestrian(cfg, Traits(speed=1.3, intent=True, wait_x=0.0), rng.motion, rng.decision)
+        away.state, away.y = State.WALK_AWAY, cfg.road.far_sidewalk_y
+        ys, ys_far = [], []
+        for k in range(300):
+            ped.step(k * cfg.dt, np.array([], dtype=np.int64), np.array([]), np.array([]))
+            away.step(k * cfg.dt, np.array([], dtype=np.int64), np.array([]), np.array([]))
+            ys.append(ped.y)
+            ys_far.append(away.y)
+        assert max(ys) <= near - half + 0.05 and min(ys_far) >= far + half - 0.05, seed
+        assert np.std(np.diff(ys)) > 0.02  # they do drift

@@ -321,8 +321,10 @@ class TruePedestrian:
         speed = float(np.hypot(vx, vy))
         ux, uy = (vx / speed, vy / speed) if speed > 1e-9 else (1.0, 0.0)
         dvx, dvy = self._drift[0] * ux - self._drift[1] * uy, self._drift[0] * uy + self._drift[1] * ux
-        edge = cfg.road.near_curb_y - p.body_size / 2
-        if self.y <= edge < self.y + cfg.dt * (vy + dvy) and dvy > 0:  # would step off the sidewalk: turn back
+        near, far = cfg.road.near_curb_y - p.body_size / 2, cfg.road.far_curb_y + p.body_size / 2
+        y_next = self.y + cfg.dt * (vy + dvy)
+        near_side = self.y < (near + far) / 2
+        if (near_side and y_next > near and dvy > 0) or (not near_side and y_next < far and dvy < 0):  # toward the road: turn back
             self._drift[1] = -self._drift[1]
             dvx, dvy = self._drift[0] * ux - self._drift[1] * uy, self._drift[0] * uy + self._drift[1] * ux
         return vx + dvx, vy + dvy
