@@ -320,14 +320,14 @@ class TruePedestrian:
         self._drift = decay * self._drift + p.walk_drift_sd * np.sqrt(1 - decay**2) * self._motion_rng.standard_normal(2)
         speed = float(np.hypot(vx, vy))
         ux, uy = (vx / speed, vy / speed) if speed > 1e-9 else (1.0, 0.0)
-        dvx, dvy = self._drift[0] * ux - self._drift[1] * uy, self._drift[0] * uy + self._drift[1] * ux
         near, far = cfg.road.near_curb_y - p.body_size / 2, cfg.road.far_curb_y + p.body_size / 2
+        dvy = self._drift[0] * uy + self._drift[1] * ux
         y_next = self.y + cfg.dt * (vy + dvy)
         near_side = self.y < (near + far) / 2
         if (near_side and y_next > near and dvy > 0) or (not near_side and y_next < far and dvy < 0):  # toward the road: turn back
             self._drift[1] = -self._drift[1]
-            dvx, dvy = self._drift[0] * ux - self._drift[1] * uy, self._drift[0] * uy + self._drift[1] * ux
-        return vx + dvx, vy + dvy
+        along, across = self._drift
+        return vx + along * ux - across * uy, vy + along * uy + across * ux
 
     def _start_wait(self, t: float) -> None:
         if self.state != State.WAIT:
