@@ -14,16 +14,16 @@ from the first are listed beside them.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from bmpc.analysis.tables import bootstrap_ci, to_markdown
-from bmpc.config import differences, from_dict, to_dict
+from bmpc.config import ConfigError, differences, from_dict, to_dict
 from bmpc.errors import InputError
 from bmpc.record import MANIFEST
+from bmpc.sim.runner import read_manifest
 
 METRICS = ("t_des", "v_m")
 
@@ -41,26 +41,46 @@ def _interactions(run_dir: Path, controller: str) -> pd.DataFrame:
     return frame
 
 
-def _config(run_dir: Path) -> dict:
+def _config(manifest: dict, run_dir: Path) -> dict:
     try:
-        return to_dict(from_dict(json.loads((Path(run_dir) / MANIFEST).read_text())["config"]))
-    except (FileNotFoundError, KeyError, json.JSONDecodeError):
-        raise InputError(f"{run_dir}: no readable {MANIFEST} (not a run folder of bmpc simulate)") from None
+        return to_dict(from_dict(manifest["config"]))
+    except ConfigError as exc:
+        raise InputError(f"{Path(run_dir) / MANIFEST}: field 'config': {exc}") from None
 
 
-def compare(runs: list[Path], controller: str = "bmpc", seed: int = 0) -> pd.DataFrame:
+def mixed(runs: list[Path], manifests: list[dict]) -> dict[int, str]:
+    """Per run (by position) what makes its episodes other pedestrians than the reference's: its
+    seed or its model."""
+    ref, notes = manifests[0], {}
+    for i, (run, m) in enumerate(zip(runs, manifests, strict=True)):
+        if m["seed"] != ref["seed"]:
+            notes[i] = f"{run} has seed {m['seed']}, the reference {runs[0]} seed {ref['seed']}"
+        elif m.get("model_sha256") != ref.get("model_sha256"):
+            notes[i] = f"{run} has model {str(m.get('model_sha256'))[:12]}, the reference {str(ref.get('model_sha256'))[:12]}"
+    return notes
+
+
+def compare(runs: list[Path], controller: str = "bmpc", seed: int = 0, allow_mixed: bool = False) -> pd.DataFrame:
+    """One row per run; the paired differences pair episodes by (index, ped), so runs of another
+    seed or model are refused unless ``allow_mixed`` (then the table says so)."""
     if len(runs) < 2:
         raise InputError("compare: give at least two run folders, the first the reference")
     rng = np.random.default_rng(seed)
+    manifests = [read_manifest(r) for r in runs]
+    notes = mixed(runs, manifests)
+    if notes and not allow_mixed:
+        first = next(iter(notes.values()))
+        raise InputError(f"compare: {first}: its episodes are other pedestrians, so pairing means nothing (--allow-mixed pairs anyway)")
     frames = [_interactions(r, controller) for r in runs]
-    configs = [_config(r) for r in runs]
+    configs = [_config(m, r) for m, r in zip(manifests, runs, strict=True)]
     ref = frames[0].set_index(["index", "ped"])
     rows = []
-    for run, frame, cfg in zip(runs, frames, configs, strict=True):
+    for i, (run, frame, cfg) in enumerate(zip(runs, frames, configs, strict=True)):
         e = frame.drop_duplicates("index")
         row = {
             "run": Path(run).name,
             "settings": ", ".join(differences(configs[0], cfg)) or "(reference)",
+            "paired with": "(reference)" if i == 0 else ("other pedestrians" if i in notes else "the same pedestrians"),
             "pedestrians": len(frame),
             "collisions": int(frame["collisions"].sum()),
             "close passes": int(frame["close_passes"].sum()),
@@ -116,7 +136,7 @@ def compare_scenarios(folders: list[Path]) -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.DataFrame(rows), pd.DataFrame(cells).rename_axis("run")
 
 
-def write(runs: list[Path], out_file: Path, controller: str = "bmpc") -> pd.DataFrame:
+def write(runs: list[Path], out_file: Path, controller: str = "bmpc", allow_mixed: bool = False) -> pd.DataFrame:
     from bmpc.io import write_bytes_atomic
     from bmpc.scenario.spec import INDEX_FILE
 
@@ -127,7 +147,7 @@ def write(runs: list[Path], out_file: Path, controller: str = "bmpc") -> pd.Data
             f"Verdict per run (impact speed in m/s on a collision):\n\n{to_markdown(verdicts)}\n"
         )
     else:
-        table = compare(runs, controller)
+        table = compare(runs, controller, allow_mixed=allow_mixed)
         text = f"# {controller} across runs (reference: {Path(runs[0]).name})\n\n{to_markdown(table, index=False)}\n\n{__doc__}"
     out_file.parent.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out_file, text.encode())

@@ -50,6 +50,25 @@ def json_bytes(obj: object) -> bytes:
     return json.dumps(clean(obj), indent=2, allow_nan=False).encode()
 
 
+RUN_MANAGED = ("recordings", "report", "manifest.json")  # what a run folder's own commands write and read
+
+
+def check_output(flag: str, outputs: Sequence[Path], inputs: Sequence[Path]) -> None:
+    """Refuse an output that would overwrite what the command reads: an input file itself, or
+    anything inside an input run folder's ``recordings/``, ``report/`` or its manifest."""
+    for out in outputs:
+        o = Path(out).resolve()
+        for given in inputs:
+            i = Path(given).resolve()
+            if o == i:
+                raise InputError(f"{flag} {out}: is an input of this command; choose another file")
+            if i.is_dir():
+                for part in RUN_MANAGED:
+                    managed = i / part
+                    if o == managed or managed in o.parents:
+                        raise InputError(f"{flag} {out}: inside {given}'s {part}, which bmpc reads and rewrites; choose a file outside it")
+
+
 def write_bytes_atomic(path: Path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)

@@ -190,12 +190,14 @@ def fit_behaviour_cmd(
     per-person offset SD) to a decisions dataset by maximum likelihood; print estimates with
     standard errors and write a TOML fragment that --config of synth-ped, simulate, scenarios and
     sweep accepts."""
-    from bmpc.io import write_bytes_atomic
+    from bmpc.io import check_output, write_bytes_atomic
     from bmpc.pedestrian.fit import NAMES, fit_behaviour
+    from bmpc.pedestrian.synth import DECISION_FILE
 
     cfg = _config(config, set_, profile)
     df = _decisions(data)
     target = out_file if out_file is not None else data / "behaviour.toml"
+    check_output("--out", [target], [data / DECISION_FILE])
     with out.status("fitting (maximum likelihood, Gauss-Hermite over the per-person offsets)..."):
         fit = fit_behaviour(df)
     fragment = fit.fragment(cfg)
@@ -297,12 +299,14 @@ def eval_ped(
     with --data, score the gap model (and bmpc's synthetic behaviour) on any decisions dataset."""
     import numpy as np
 
-    from bmpc.io import write_bytes_atomic
+    from bmpc.io import check_output, write_bytes_atomic
     from bmpc.pedestrian.evaluate import evaluate_sessions, summarize
     from bmpc.pedestrian.gap_model import load_model
-    from bmpc.pedestrian.synth import synthesize
+    from bmpc.pedestrian.synth import DECISION_FILE, synthesize
 
     cfg = _config(config, set_, profile)
+    if out_file is not None:
+        check_output("--out", [out_file], [model] + ([data / DECISION_FILE] if data is not None else []))
     gap_model = load_model(model)
     if data is not None:
         _eval_gap_model(cfg, gap_model, data, out_file or DEFAULT_MODELS / "gap_eval.json")
@@ -401,11 +405,14 @@ def fit_predictor(
     --coverage at 1, 2, 3 and 4.8 s with the smallest rectangles: leave-one-scene-out (printed), then
     on every scene (written as a TOML fragment that --config accepts)."""
     from bmpc.analysis.tables import to_markdown
-    from bmpc.io import write_bytes_atomic
+    from bmpc.io import check_output, write_bytes_atomic
     from bmpc.pedestrian.track_eval import fit_growth, fragment, leave_one_scene_out, windows
+    from bmpc.pedestrian.tracks import TRACK_FILE
 
     cfg = _config(config, set_)
     df, folder = _tracks(tracks, None)
+    target = out_file if out_file is not None else folder / "predictor.toml"
+    check_output("--out", [target], [folder / TRACK_FILE])
     with out.status("filtering windows and fitting..."):
         w = windows(cfg, df, obs, horizon)
         loso = leave_one_scene_out(cfg, w, coverage)
@@ -413,7 +420,6 @@ def fit_predictor(
     print_table(
         f"Leave-one-scene-out on {folder}: fitted on the others, coverage on this scene", list(loso.columns), loso.to_numpy().tolist()
     )
-    target = out_file if out_file is not None else folder / "predictor.toml"
     write_bytes_atomic(target, fragment(along, across, coverage).encode())
     write_bytes_atomic(folder / "fit_predictor.md", (to_markdown(loso, index=False) + "\n").encode())
     out.print(f"on every scene: speed_sd_along {along:g} m/s, drift_sd {across:g} m/s; wrote {target} and {folder / 'fit_predictor.md'}")
@@ -734,13 +740,18 @@ def compare_cmd(
     ],
     controller: Annotated[str, typer.Option(help="bmpc or baseline (run folders).")] = "bmpc",
     out_file: Annotated[Path, typer.Option("--out", help="Markdown file (and a .csv beside it).")] = Path("runs/compare.md"),
+    allow_mixed: Annotated[
+        bool, typer.Option("--allow-mixed", help="Pair runs of another seed or model anyway (their episodes are other pedestrians).")
+    ] = False,
 ) -> None:
     """Runs side by side (the safety options against the paper's formulation): close passes, t_des, v_m; or scenario verdicts."""
     from bmpc.analysis.compare import write
+    from bmpc.io import check_output
 
     if controller not in ("bmpc", "baseline"):
         raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc or baseline)")
-    table = write(runs, out_file, controller)
+    check_output("--out", [out_file, out_file.with_suffix(".csv")], runs)
+    table = write(runs, out_file, controller, allow_mixed)
     print_table("side by side", list(table.columns), table.values.tolist())
     out.print(f"wrote {out_file} and {out_file.with_suffix('.csv')}")
 
@@ -793,8 +804,11 @@ def figure_cmd(
             instants = [float(t) for t in times.split(",")]
         except ValueError:
             raise InputError(f"--times {times!r}: give comma-separated seconds, e.g. 12,15.5,18") from None
+    from bmpc.io import check_output
+
     (path,) = select(run_dir, episode, controller)
     out_file = out_file or Path(run_dir) / "figures" / f"fig7-{controller}-{episode:06d}.png"
+    check_output("--out", [out_file], [run_dir, path])
     result = write(path, out_file, instants)
     moments = ", ".join(f"{t:.1f} s" for t in result.times)
     out.print(f"wrote {out_file}: AV {result.av}, pedestrian {result.ped}, at {moments}; {result.rectangles} predicted rectangles")

@@ -120,4 +120,29 @@ def test_compare_puts_runs_side_by_side(run):
     inter = pd.read_csv(run / "run" / "report" / "interactions.csv")
     assert table.loc[0, "close passes"] == inter.loc[inter["controller"] == "bmpc", "close_passes"].sum()
     assert "| run | settings |" in (run / "cmp.md").read_text()
+    assert list(table["paired with"]) == ["(reference)", "the same pedestrians"]
     assert_user_error(run_cli("compare", str(run / "run")), "at least two")
+    # Outputs never land on inputs: the report the command reads, or a run's recordings.
+    target = run / "run" / "report" / "interactions.csv"
+    before = target.read_bytes()
+    assert_user_error(run_cli("compare", str(run / "run"), str(other), "--out", str(target)), "--out", "report")
+    assert target.read_bytes() == before
+    rec = run / "run" / "recordings" / "bmpc" / "ped-000000.rrd"
+    before = rec.read_bytes()
+    assert_user_error(run_cli("figure", str(run / "run"), "--out", str(rec)), "--out", "recordings")
+    assert rec.read_bytes() == before
+
+
+def test_compare_refuses_runs_of_another_seed_unless_allowed(run):
+    """Paired differences between different pedestrians mean nothing: refused, or allowed and said."""
+    assert run_cli("report", str(run / "run")).returncode == 0
+    other = run / "seed5"
+    args = ("--n", str(N), "--controller", "bmpc", "--seed", "5", "--out", str(other), "--model", str(run / "m.skops"))
+    assert run_cli("simulate", *args).returncode == 0
+    assert run_cli("report", str(other)).returncode == 0
+    out_md = run / "mixed.md"
+    assert_user_error(run_cli("compare", str(run / "run"), str(other), "--out", str(out_md)), "seed 5", "--allow-mixed")
+    assert not out_md.exists()
+    proc = run_cli("compare", str(run / "run"), str(other), "--out", str(out_md), "--allow-mixed")
+    assert proc.returncode == 0, proc.stderr
+    assert list(pd.read_csv(run / "mixed.csv")["paired with"]) == ["(reference)", "other pedestrians"]

@@ -63,6 +63,9 @@ def test_the_library_has_every_case_of_the_issue():
         ("speeds_kmh = [30]", 'speeds_kmh = [30]\ncriterion = "vibes"', "must be one of"),
         ("speeds_kmh = [30]", "speeds_kmh = [30]\noccluder = [-1, 1, -6, -4.5]", "is inside the occluder"),
         ('name = "x"', 'name = "two words"', "'name' must be a name"),
+        ("speeds_kmh = [30]", "speeds_kmh = [30, 30]", "30 km/h is listed twice"),
+        ("speed_kmh = 5", "speed_kmh = 5\narrival_s = 70", "is not before time_cap_s (60 s)"),
+        ("speeds_kmh = [30]", "speeds_kmh = [30]\nlead_gaps_s = [0.001]", "overlaps the AV ahead"),
     ],
 )
 def test_invalid_entries_are_refused_naming_the_file_entry_and_key(tmp_path, old, new, message):

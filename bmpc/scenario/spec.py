@@ -265,6 +265,9 @@ def parse(cfg: Config, raw: dict, path: Path, defaults: dict | None = None) -> S
     if not isinstance(about, str):
         raise where.error("about", "must be a string")
     speeds = where.numbers(entry["speeds_kmh"], "speeds_kmh", lo=0, hi=3.6 * cfg.vehicle.v_max, open_lo=True)
+    twice = sorted({v for v in speeds if list(speeds).count(v) > 1})
+    if twice:
+        raise where.error("speeds_kmh", f"{twice[0]:g} km/h is listed twice (one run per speed, named {name}@{twice[0]:g})")
     leads = tuple(where.numbers(entry["lead_gaps_s"], "lead_gaps_s", lo=0, open_lo=True)) if entry.get("lead_gaps_s") else ()
     occluder = None
     if "occluder" in entry:
@@ -310,11 +313,21 @@ def parse(cfg: Config, raw: dict, path: Path, defaults: dict | None = None) -> S
         criterion=criterion,
         impact_margin_mps=where.number(entry.get("impact_margin_mps", 1.0), "impact_margin_mps", 0, 50),
     )
+    for i, p in enumerate(specs):
+        if p.arrival_s >= scenario.time_cap_s:
+            raise where.error(f"pedestrian[{i}].arrival_s", f"{p.arrival_s:g} s is not before time_cap_s ({scenario.time_cap_s:g} s)")
     for s in speeds:
         try:
-            scenario.config(cfg, s)
+            run_cfg = scenario.config(cfg, s)
         except ConfigError as exc:
             raise where.error("speeds_kmh", f"{s:g} km/h: {exc}") from None
+        need = run_cfg.vehicle.length / (s / 3.6)  # [s] a gap shorter than this puts an AV onto the one ahead
+        for i, g in enumerate(leads):
+            if g < need:
+                length = run_cfg.vehicle.length
+                raise where.error(
+                    f"lead_gaps_s[{i}]", f"{g:g} s at {s:g} km/h overlaps the AV ahead ({length:g} m long AVs need >= {need:.3g} s)"
+                )
     return scenario
 
 
