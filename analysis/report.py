@@ -30,10 +30,30 @@ class Report:
     seed: int = 0
     model_sha256: str = "unknown"
     n_pedestrians: int = 0
+    incomplete: str | None = None  # what the run folder still lacks, by its manifest
+
+
+def missing_episodes(run_dir: Path) -> str | None:
+    """None for a complete run; else which episodes its manifest asks for that have no recording,
+    and the command that finishes it."""
+    from bmpc.record import MANIFEST
+    from bmpc.sim.runner import completeness, read_manifest
+
+    if not (Path(run_dir) / MANIFEST).exists():
+        return None
+    m = read_manifest(run_dir)
+    short = {c: k for c, k in completeness(run_dir, m).items() if k < m["n"]}
+    if not short:
+        return None
+    have = ", ".join(f"{c} {k} of {m['n']}" for c, k in short.items())
+    return (
+        f"incomplete run ({have} episodes recorded); finish it with bmpc simulate --resume --out {run_dir} --n {m['n']} --seed {m['seed']}"
+    )
 
 
 def make_report(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> Report:
     run_dir = Path(run_dir)
+    incomplete = missing_episodes(run_dir)
     t0 = time.perf_counter()
     run = frames_mod.load_run(run_dir, config_hash, progress)
     read_s = time.perf_counter() - t0
@@ -62,7 +82,8 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
             f"(config {run.config_hash}, seed {run.seed}, model {run.model_sha256[:12]}), "
             f"read in {read_s:.1f} s"
             + (f"; {len(run.skipped)} unreadable skipped: {', '.join(run.skipped)}" if run.skipped else "")
-            + ". Everything below is computed from the .rrd recordings alone.",
+            + ". Everything below is computed from the .rrd recordings alone."
+            + (f"\n\n**Warning: {incomplete}.**" if incomplete else ""),
             "## Definitions\n\n" + (definitions.__doc__ or "").split("\n\n", 1)[1].strip(),
             "## Table III: simulation runs\n\n" + to_markdown(t3_csv),
             "## Table IV: performance (mean [95 % bootstrap CI])\n\n" + to_markdown(t4_text, index=False),
@@ -71,4 +92,6 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
         ]
     )
     write_bytes_atomic(out / "report.md", (text + "\n").encode())
-    return Report(t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash, n_used, run.seed, run.model_sha256, len(frame))
+    return Report(
+        t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash, n_used, run.seed, run.model_sha256, len(frame), incomplete
+    )

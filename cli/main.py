@@ -660,6 +660,8 @@ def report_cmd(
         rep = make_report(run_dir, config_hash, lambda i, n: progress.update(task, completed=i, total=n))
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
+    if rep.incomplete:
+        print(f"warning: {rep.incomplete}", file=sys.stderr)
     t3 = rep.table3
     print_table(
         "Table III: simulation runs",

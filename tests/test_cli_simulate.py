@@ -36,6 +36,7 @@ def test_simulate_resume_and_refusals(tmp_path, model_file):
     assert names == [f"recordings/{c}/ped-{i:06d}.rrd" for c in ("baseline", "bmpc") for i in range(2)]
     manifest = json.loads((run / "manifest.json").read_text())
     assert manifest["n"] == 2 and manifest["seed"] == 0 and len(manifest["config_hash"]) == 16
+    assert manifest["complete"] is True and manifest["controllers"] == ["bmpc", "baseline"]
     assert {"numpy", "cvxpy", "rerun-sdk", "dask"} <= set(manifest["versions"]) and manifest["git_revision"]
     for p in _recordings(run):
         rec = record.read(p)
@@ -52,6 +53,43 @@ def test_simulate_resume_and_refusals(tmp_path, model_file):
     assert proc.returncode == 0, proc.stderr
     assert (run / "recordings/baseline/ped-000002.rrd").exists() and not (run / "recordings/bmpc/ped-000002.rrd").exists()
     assert all(p.stat().st_mtime_ns == t for p, t in before.items())  # finished episodes are not redone
+    manifest = json.loads((run / "manifest.json").read_text())  # true to the folder: both controllers, bmpc short of 3
+    assert manifest["controllers"] == ["bmpc", "baseline"] and manifest["n"] == 3 and manifest["complete"] is False
+    proc = run_cli("report", str(run))
+    assert proc.returncode == 0 and "incomplete run (bmpc 2 of 3 episodes recorded)" in proc.stderr
+    assert "--resume" in proc.stderr and "incomplete run" in (run / "report" / "report.md").read_text()
+    proc = run_cli("simulate", "--n", "1", "--out", str(run), "--model", str(model_file), "--resume", "--workers", "1")
+    assert proc.returncode == 0, proc.stderr  # a smaller --n finishes nothing new and forgets nothing
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["n"] == 3 and manifest["complete"] is False
+
+
+def test_a_huge_n_starts_at_once_and_stops_cleanly(tmp_path, model_file):
+    """Submission is bounded: --n 1,000,000 writes its first episodes as soon as a small run would,
+    and Ctrl-C (to the whole process group, as a terminal sends it) ends it with a short message."""
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "1000000", "--controller", "baseline", "--workers", "1"]
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(run), "--model", str(model_file)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while len(_recordings(run)) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert len(_recordings(run)) >= 2, "no episode finished within 120 s"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130
+    assert len(err.strip().splitlines()) <= 3, err
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["n"] == 1000000 and manifest["complete"] is False
 
 
 @pytest.mark.parametrize(

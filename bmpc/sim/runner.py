@@ -15,11 +15,14 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
 import logging
 import os
 import resource
+import signal
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -35,6 +38,7 @@ from bmpc.sim.episode import CONTROLLERS
 
 MAX_WORKERS = 256
 DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
+IN_FLIGHT_PER_WORKER = 4  # episodes submitted ahead per worker: memory stays flat for any --n
 
 
 # -- on the workers ------------------------------------------------------------------------------
@@ -204,7 +208,7 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
     The embedded scheduler and workers listen on 127.0.0.1 only, on free ports (no "port 8787 is
     in use" warnings); the dashboard is served only with ``dashboard`` (its address is announced).
     Workers close themselves when the scheduler (this process) has been gone for DEATH_TIMEOUT s."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler is not None:
         try:
@@ -216,7 +220,29 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
         finally:
             client.close()
         return
-    cluster = LocalCluster(
+    # Workers ignore Ctrl-C: a terminal sends it to the whole process group, and the client alone
+    # decides what an interrupt means (it stops the run, keeps what finished and closes the cluster).
+    # An ignored SIGINT survives the workers' spawn, and Python then installs no handler of its own.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() else None
+    try:
+        cluster = _local_cluster(workers, dashboard)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+    client = Client(cluster)
+    if dashboard and announce is not None:
+        announce(f"Dask dashboard: {client.dashboard_link}")
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def _local_cluster(workers: int, dashboard: bool):
+    from distributed import LocalCluster
+
+    return LocalCluster(
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
@@ -228,14 +254,22 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
         death_timeout=DEATH_TIMEOUT,
         silence_logs=logging.ERROR,
     )
-    client = Client(cluster)
-    if dashboard and announce is not None:
-        announce(f"Dask dashboard: {client.dashboard_link}")
-    try:
-        yield client
-    finally:
-        client.close()
-        cluster.close()
+
+
+def present(run_dir: Path, controller: str, n: int | None = None) -> set[int]:
+    """Episode indices (below ``n``) with a finished recording of ``controller`` in ``run_dir``."""
+    folder = Path(run_dir) / RECORDINGS / controller
+    found = set()
+    for f in folder.glob("ped-*.rrd") if folder.is_dir() else ():
+        stem = f.stem.removeprefix("ped-")
+        if stem.isdigit() and (n is None or int(stem) < n):
+            found.add(int(stem))
+    return found
+
+
+def completeness(run_dir: Path, manifest: dict) -> dict[str, int]:
+    """Per controller of the manifest, how many of its ``n`` episodes have a recording."""
+    return {c: len(present(run_dir, c, manifest["n"])) for c in manifest["controllers"]}
 
 
 def validate_run(
@@ -294,8 +328,10 @@ def simulate(
     stats = RunStats()
     t0 = time.perf_counter()
     with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, dashboard, announce) as client:
-        todo = [(c, i) for i in range(n) for c in controllers if not recording_path(run_dir, c, i).exists()]
-        stats.skipped = n * len(controllers) - len(todo)
+        done_before = {c: present(run_dir, c, n) for c in controllers}
+        total = n * len(controllers) - sum(len(v) for v in done_before.values())
+        todo = ((c, i) for i in range(n) for c in controllers if i not in done_before[c])  # lazily: --n may be huge
+        stats.skipped = n * len(controllers) - total
         revision, dirty = git_revision()
         provenance = {"model_sha256": hashlib.sha256(model_bytes).hexdigest(), "git_revision": revision, "git_dirty": dirty}
         manifest = {
@@ -304,6 +340,7 @@ def simulate(
             "seed": seed,
             "n": n,
             "controllers": list(controllers),
+            "complete": False,
             "model": Path(model_path).name,
             "model_sha256": provenance["model_sha256"],
             "versions": _versions(),
@@ -311,10 +348,12 @@ def simulate(
             "git_dirty": dirty,
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
         }
-        if resume and (run_dir / MANIFEST).exists():
+        if resume and (run_dir / MANIFEST).exists():  # the manifest stays true to the whole folder
             old = read_manifest(run_dir)
             manifest["created"] = old.get("created", manifest["created"])
-            manifest["n"] = max(n, int(old.get("n", n)))
+            held = [max(present(run_dir, c), default=-1) + 1 for c in CONTROLLERS]
+            manifest["n"] = max(n, *held)
+            manifest["controllers"] = [c for c in CONTROLLERS if c in controllers or c in old["controllers"]]
         run_dir.mkdir(parents=True, exist_ok=True)
         for stale in (run_dir / RECORDINGS).rglob(".*.tmp") if (run_dir / RECORDINGS).is_dir() else ():
             stale.unlink(missing_ok=True)  # a recording cut by a killed client: never counted, its episode reruns
@@ -323,15 +362,25 @@ def simulate(
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
         cfg_data = to_dict(cfg)
         model_future = client.scatter(model_bytes, broadcast=True)
-        futures = [
-            client.submit(run_task, cfg_data, model_future, c, seed, i, provenance, key=f"episode-{c}-{seed}-{i}", pure=False)
-            for c, i in todo
-        ]
+
+        live: set = set()  # submitted, not yet written
+
+        def submit(c: str, i: int):
+            fut = client.submit(run_task, cfg_data, model_future, c, seed, i, provenance, key=f"episode-{c}-{seed}-{i}", pure=False)
+            live.add(fut)
+            return fut
+
+        window = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
+        in_flight = as_completed([submit(c, i) for c, i in itertools.islice(todo, window)])
         try:
-            for fut in as_completed(futures):
+            for fut in in_flight:
                 res = fut.result()
                 write_bytes_atomic(recording_path(run_dir, res["controller"], res["index"]), res.pop("rrd"))
+                live.discard(fut)
                 fut.release()
+                following = next(todo, None)
+                if following is not None:
+                    in_flight.add(submit(*following))
                 stats.done += 1
                 stats.collisions[res["controller"]] += res["collisions"]
                 stats.episode_s += res["episode_s"]
@@ -339,11 +388,14 @@ def simulate(
                 stats.steps += res["steps"]
                 stats.worker_maxrss[res["pid"]] = max(stats.worker_maxrss.get(res["pid"], 0), res["maxrss"])
                 if on_result is not None:
-                    on_result(res, stats, len(todo))
+                    on_result(res, stats, total)
         except BaseException:
-            for fut in futures:
+            for fut in live:
                 fut.cancel()
             raise
+        counts = completeness(run_dir, manifest)
+        manifest["complete"] = all(k == manifest["n"] for k in counts.values())
+        write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
     stats.wall_s = time.perf_counter() - t0
     stats.client_maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     return stats
