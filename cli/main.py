@@ -835,7 +835,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {exc}", file=sys.stderr)
         code = 2
     except OSError as exc:  # a file system refusal we did not foresee: still one line
-        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
         code = 2
     except (typer.Abort, KeyboardInterrupt):
         print("interrupted", file=sys.stderr)

@@ -226,6 +226,8 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() else None
     try:
         cluster = _local_cluster(workers, dashboard)
+    except OSError as exc:  # e.g. "No valid workers found": processes could not be started
+        raise InputError(f"--workers {workers}: the Dask cluster did not start ({exc.strerror or exc})") from None
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
