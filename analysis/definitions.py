@@ -41,7 +41,7 @@ import pandas as pd
 from bmpc.config import Config
 from bmpc.frame import Frame
 from bmpc.record import Recording
-from bmpc.vehicle import footprint_distance
+from bmpc.vehicle import stepwise_distance
 
 CLOSE_PASS_DISTANCE = 1.0  # [m]
 CLOSE_PASS_SPEED = 3.0  # [m/s]
@@ -109,7 +109,8 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
     steps = avs.assign(k=ped_at.reindex(np.round(avs["t"].to_numpy(), 6)).to_numpy())
     steps = steps[np.isfinite(steps["k"])]
     k = steps["k"].to_numpy(dtype=int)
-    steps = steps.assign(dist=footprint_distance(cfg, steps["x"].to_numpy(), px[k], py[k]), passed=steps["x"].to_numpy() + half_l < px[k])
+    dist = stepwise_distance(cfg, steps["av"].to_numpy(), steps["t"].to_numpy(), steps["x"].to_numpy(), px[k], py[k])  # swept
+    steps = steps.assign(dist=dist, passed=steps["x"].to_numpy() + half_l < px[k])
     if steps.empty:
         return row
     row["avs_passing"] = count_passing(steps, exit_t)

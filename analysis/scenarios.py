@@ -58,7 +58,7 @@ from bmpc.frame import Frame
 from bmpc.pedestrian.states import State
 from bmpc.record import Recording, read, recording_path
 from bmpc.scenario.spec import INDEX_FILE, LIBRARY_COPY, Run, load_library, runs
-from bmpc.vehicle import AV, footprint_distance, footprints_overlap
+from bmpc.vehicle import AV, footprints_overlap, stepwise_distance
 
 
 def load_index(out_dir: Path) -> dict:
@@ -154,7 +154,7 @@ def pair_metrics(cfg: Config, rec: Recording, av_id: int, ped: int) -> dict:
     steps = rec.avs[rec.avs["av"] == av_id].merge(track, on="t", suffixes=("", "_p"))
     t, ax, v = steps["t"].to_numpy(), steps["x"].to_numpy(), steps["v"].to_numpy()
     px, py = steps["x_p"].to_numpy(), steps["y"].to_numpy()
-    dist = footprint_distance(cfg, ax, px, py)
+    dist = stepwise_distance(cfg, np.full(len(t), av_id), t, ax, px, py)  # over each step, not at its end only
     band = in_band(cfg, py)
     ahead = (ax - half_l) - (px + half_b)
     ttc = np.where(band & (ahead > 0) & (v > 1e-3), ahead / np.maximum(v, 1e-3), np.inf)

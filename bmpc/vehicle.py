@@ -47,6 +47,70 @@ def footprint_distance(cfg: Config, av_x, ped_x, ped_y) -> np.ndarray:
     return np.hypot(dx, dy)
 
 
+GOLDEN_STEPS = 40  # golden-section iterations of ``swept_distance``: the step's fraction to 0.618**40 ~ 4e-9
+
+
+def _relative(cfg: Config, av_x, ped_x, ped_y) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(av_x, float) - ped_x, np.asarray(ped_y, float) - cfg.road.lane_center_y
+
+
+def swept_overlap(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.ndarray:
+    """Do the footprints touch at any moment of a step in which the AV moves from ``av_x0`` to
+    ``av_x1`` and the pedestrian from ``ped0`` to ``ped1`` (both linearly)? Exact: the moments
+    inside the x band and inside the y band are two intervals of the step; they must meet."""
+    veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2
+    dx0, dy0 = _relative(cfg, av_x0, *ped0)
+    dx1, dy1 = _relative(cfg, av_x1, *ped1)
+    lo, hi = np.zeros(np.shape(dx0)), np.ones(np.shape(dx0))
+    for d0, d1, half in ((dx0, dx1, veh.length / 2 + half_b), (dy0, dy1, veh.width / 2 + half_b)):
+        rate = d1 - d0
+        still = np.abs(rate) < 1e-12
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            a, b = (-half - d0) / rate, (half - d0) / rate
+        enter = np.where(still, np.where(np.abs(d0) <= half, 0.0, np.inf), np.minimum(a, b))
+        leave = np.where(still, np.where(np.abs(d0) <= half, 1.0, -np.inf), np.maximum(a, b))
+        lo, hi = np.maximum(lo, enter), np.minimum(hi, leave)
+    return lo <= hi
+
+
+def swept_distance(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.ndarray:
+    """The smallest footprint distance over such a step [m] (0 if they touch at any moment). The
+    distance is convex in the step's fraction (the relative motion is linear), so a golden-section
+    search finds its minimum."""
+
+    def at(s):
+        return footprint_distance(
+            cfg,
+            np.asarray(av_x0) + s * (np.asarray(av_x1) - av_x0),
+            *(np.asarray(p0) + s * (np.asarray(p1) - p0) for p0, p1 in zip(ped0, ped1, strict=True)),
+        )
+
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    a, b = np.zeros(np.shape(av_x0)), np.ones(np.shape(av_x0))
+    for _ in range(GOLDEN_STEPS):
+        c, d = b - g * (b - a), a + g * (b - a)
+        left = at(c) <= at(d)
+        a, b = np.where(left, a, c), np.where(left, d, b)
+    best = np.minimum(np.minimum(at(np.zeros_like(a)), at(np.ones_like(a))), at((a + b) / 2))
+    return np.where(swept_overlap(cfg, av_x0, av_x1, ped0, ped1), 0.0, best)
+
+
+def stepwise_distance(cfg: Config, av, t, av_x, ped_x, ped_y) -> np.ndarray:
+    """Per recorded step (rows of any order; ``av`` ids, times ``t``), the smallest footprint
+    distance over the step that ended there: swept from the same AV's row one ``dt`` earlier, the
+    instant's distance where there is none (an AV's first step)."""
+    av, t = np.asarray(av), np.asarray(t, float)
+    ax, px, py = (np.asarray(a, float) for a in (av_x, ped_x, ped_y))
+    order = np.lexsort((t, av))
+    a_s, t_s, x_s, px_s, py_s = av[order], t[order], ax[order], px[order], py[order]
+    prev = np.r_[0, np.arange(len(order) - 1)] if len(order) else np.zeros(0, int)
+    linked = (a_s[prev] == a_s) & np.isclose(t_s - t_s[prev], cfg.dt) & (np.arange(len(order)) > 0)
+    p = np.where(linked, prev, np.arange(len(order)))
+    out = np.empty(len(order))
+    out[order] = swept_distance(cfg, x_s[p], x_s, (px_s[p], py_s[p]), (px_s, py_s))
+    return out
+
+
 def footprints_overlap(cfg: Config, av_x, ped_x, ped_y) -> np.ndarray | bool:
     """Do the AV's footprint and the pedestrian's body touch (a collision)?"""
     veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2

@@ -23,7 +23,8 @@ Each step of dt:
    their crossing sign (the baseline uses those), and the plan just made by the AV ahead as the
    ``leader``. The B-MPC instance (a compiled QP) is shared; each AV has its own baseline FSM;
 4. *move*: the pedestrians by the ground-truth behaviour, the AVs by the Euler step;
-5. *events*: collisions (overlap of true footprints, per AV and pedestrian), overlaps of two AVs'
+5. *events*: collisions (true footprints touching at any moment of the step, both moving linearly
+   over it: ``swept_overlap``, so no ``dt`` lets a body pass through another), overlaps of two AVs'
    footprints (``av_overlap``, which the spawn hold should prevent), arrivals at the destination,
    new AVs while any pedestrian is still to come or active. Nothing else happens after a collision
    (both go on), so every episode is complete.
@@ -52,7 +53,7 @@ from bmpc.pedestrian.predictor import Prediction, Predictor
 from bmpc.record import PREDICTION_STRIDE, AVTrack, EpisodeLog, Event, PedTrack
 from bmpc.seeding import pedestrian_streams, streams
 from bmpc.traffic import Spawn, TrafficStream
-from bmpc.vehicle import AV, arrived, footprints_overlap, overlaps_leader
+from bmpc.vehicle import AV, arrived, overlaps_leader, swept_overlap
 
 CONTROLLERS = ("bmpc", "baseline")
 ORIGINS = (("near", 1), ("near", -1), ("far", 1), ("far", -1))
@@ -230,6 +231,7 @@ class World:
         for w in walkers:
             _log_pedestrian(w, t, obstacles.retained.get(w.id, ()))
         plans = self._plan(t, obstacles)
+        before = ({i: av.x for i, av in self.avs.items()}, {w.id: w.truth.position for w in walkers})  # for the swept contact test
         for w in walkers:  # move
             decision = w.truth.step(t, ids, xs, vs)
             if decision is not None:
@@ -238,7 +240,7 @@ class World:
                 self._event("decision", t, text, ped=w.id, value=decision.features[0], accepted=decision.accepted)
         for av_id, av in self.avs.items():
             av.step(cfg.dt, plans[av_id].accel)
-        self._events(round((k + 1) * cfg.dt, 10))
+        self._events(round((k + 1) * cfg.dt, 10), before)
 
     def _observe_and_predict(self, w: Walker, t: float, ids, xs, vs) -> None:
         px, py = w.truth.position
@@ -284,14 +286,16 @@ class World:
                 p_cross = next(w.prediction.p_cross for w in self.walkers if w.id == ped)
                 self._event("walk_predicted", t, f"AV {av_id} predicts the walk of pedestrian {ped}", av=av_id, ped=ped, value=p_cross)
 
-    def _events(self, t: float) -> None:
-        """After the move, at time ``t``: contacts, arrivals, spawns, pedestrians leaving."""
+    def _events(self, t: float, before: tuple[dict, dict]) -> None:
+        """After the move, at time ``t``: contacts (at any moment of the step just made: both moved
+        linearly from their positions ``before`` it), arrivals, spawns, pedestrians leaving."""
         cfg, log = self.cfg, self.log
         present = self.present
+        av_before, ped_before = before
         for av_id, av in self.avs.items():
             for w in present:
                 px, py = w.truth.position
-                hit = bool(footprints_overlap(cfg, av.x, px, py))
+                hit = bool(swept_overlap(cfg, av_before.get(av_id, av.x), av.x, ped_before.get(w.id, (px, py)), (px, py)))
                 key = (av_id, w.id)
                 if hit and key not in self._in_contact:
                     text = f"collision at AV speed {av.v:.2f} m/s, x {av.x:.2f}, pedestrian {w.id} ({px:.2f}, {py:.2f})"

@@ -1,0 +1,63 @@
+"""Collisions between steps: contact and distance are judged over the step (both bodies moving
+linearly), so no dt lets the AV jump through a pedestrian."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bmpc.config import Config
+from bmpc.scenario.spec import load_library, runs
+from bmpc.sim.scenarios import run_one
+from bmpc.vehicle import footprint_distance, footprints_overlap, stepwise_distance, swept_distance, swept_overlap
+
+CFG = Config()
+Y = CFG.road.lane_center_y
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    dt=st.floats(0.01, 1.0),
+    v=st.floats(0.5, CFG.vehicle.v_max),
+    phase=st.floats(0.0, 1.0),
+    ped_vy=st.floats(-2.0, 2.0),
+)
+def test_an_av_crossing_a_pedestrians_path_always_touches_them(dt, v, phase, ped_vy):
+    """The AV's front passes x = 0 during the step; the pedestrian is in the lane at that moment."""
+    x0 = CFG.vehicle.length / 2 + phase * v * dt  # the front reaches the pedestrian's x within the step
+    x1 = x0 - v * dt
+    p0 = (0.0, Y - ped_vy * dt * phase)  # in the lane centre at the moment the front is at x = 0
+    p1 = (0.0, p0[1] + ped_vy * dt)
+    assert swept_overlap(CFG, x0, x1, p0, p1)
+    assert swept_distance(CFG, x0, x1, p0, p1) == 0.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(x0=st.floats(-30, 30), x1=st.floats(-30, 30), px0=st.floats(-3, 3), px1=st.floats(-3, 3), py0=st.floats(-6, 6), py1=st.floats(-6, 6))
+def test_the_swept_distance_is_the_minimum_over_the_step(x0, x1, px0, px1, py0, py1):
+    s = np.linspace(0.0, 1.0, 2001)
+    dense = footprint_distance(CFG, x0 + s * (x1 - x0), px0 + s * (px1 - px0), py0 + s * (py1 - py0))
+    swept = float(swept_distance(CFG, x0, x1, (px0, py0), (px1, py1)))
+    assert swept <= dense.min() + 1e-9
+    assert swept >= dense.min() - 0.02 * max(abs(x1 - x0), abs(py1 - py0), 1e-3)  # the dense grid's own error
+    touched = bool(footprints_overlap(CFG, x0 + s * (x1 - x0), px0 + s * (px1 - px0), py0 + s * (py1 - py0)).any())
+    assert bool(swept_overlap(CFG, x0, x1, (px0, py0), (px1, py1))) >= touched
+
+
+def test_stepwise_distance_links_each_avs_steps_only():
+    dt = CFG.dt
+    av = np.array([0, 0, 1, 1])
+    t = np.array([0.0, dt, 0.0, dt])
+    x = np.array([20.0, -20.0, 20.0, 19.0])  # AV 0 jumps through the pedestrian between its steps
+    d = stepwise_distance(CFG, av, t, x, np.zeros(4), np.full(4, Y))
+    assert d[1] == 0.0 and d[0] > 0 and d[3] > 10
+    assert np.isclose(d[2], footprint_distance(CFG, 20.0, 0.0, Y))  # a first step: the instant's distance
+
+
+def test_a_coarse_step_does_not_hide_a_collision(model):
+    """The issue's reproduction: the B-MPC hits the far-side runner of ncap-far-50@60 at the default
+    dt; at dt = 1 s (20 m per step) it used to jump through them and pass."""
+    (run,) = runs(load_library(CFG), ["ncap-far-50@60"])
+    for dt in (0.1, 1.0):
+        base = Config(dt=dt, horizon_steps=max(5, round(5.0 / dt)))
+        _, log = run_one(base, model, run, "bmpc")
+        assert log.count("collision") >= 1, f"dt = {dt}"
