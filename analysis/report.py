@@ -13,7 +13,7 @@ from bmpc.analysis import definitions
 from bmpc.analysis import frames as frames_mod
 from bmpc.analysis.figures import fig8, fig9, fig_gaps
 from bmpc.analysis.tables import claims, table3, table4, table4_display, to_markdown
-from bmpc.io import write_bytes_atomic
+from bmpc.io import staged_folder, write_bytes_atomic
 
 
 @dataclass
@@ -62,36 +62,36 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
     t4 = table4(frame)
     verdicts = claims(frame, t4)
     t4_text = table4_display(t4)
-    out = run_dir / "report"
-    t3_csv = t3.copy()
-    t3_csv.index.name = "quantity"
-    write_bytes_atomic(out / "table3.csv", t3_csv.to_csv().encode())
-    write_bytes_atomic(out / "table3.md", (to_markdown(t3_csv) + "\n").encode())
-    write_bytes_atomic(out / "table4.csv", t4.to_csv(index=False).encode())
-    write_bytes_atomic(out / "table4.md", (to_markdown(t4_text, index=False) + "\n").encode())
-    fig8(frame, out / "fig8.png")
-    fig9(frame, out / "fig9.png")
-    fig_gaps(run.decisions, out / "gaps.png", run.config.traffic.min_time_gap)
-    write_bytes_atomic(out / "interactions.csv", frame.to_csv(index=False).encode())
     n_files = run.n_read + len(run.skipped)
     n_used = int(frame[["controller", "index"]].drop_duplicates().shape[0])
-    text = "\n\n".join(
-        [
-            f"# bmpc report: {run_dir}",
-            f"{n_used} of {n_files} recordings used, {len(frame)} pedestrians "
-            f"(config {run.config_hash}, seed {run.seed}, model {run.model_sha256[:12]}), "
-            f"read in {read_s:.1f} s"
-            + (f"; {len(run.skipped)} unreadable skipped: {', '.join(run.skipped)}" if run.skipped else "")
-            + ". Everything below is computed from the .rrd recordings alone."
-            + (f"\n\n**Warning: {incomplete}.**" if incomplete else ""),
-            "## Definitions\n\n" + (definitions.__doc__ or "").split("\n\n", 1)[1].strip(),
-            "## Table III: simulation runs\n\n" + to_markdown(t3_csv),
-            "## Table IV: performance (mean [95 % bootstrap CI])\n\n" + to_markdown(t4_text, index=False),
-            "## Claims of Section V\n\n" + definitions.RULES + "\n\n" + to_markdown(verdicts, index=False),
-            "## Figures\n\n![Fig. 8](fig8.png)\n\n![Fig. 9](fig9.png)\n\n![Gaps offered and accepted](gaps.png)",
-        ]
-    )
-    write_bytes_atomic(out / "report.md", (text + "\n").encode())
+    with staged_folder(run_dir / "report") as out:  # the whole new report replaces the old one, or nothing does
+        t3_csv = t3.copy()
+        t3_csv.index.name = "quantity"
+        write_bytes_atomic(out / "table3.csv", t3_csv.to_csv().encode())
+        write_bytes_atomic(out / "table3.md", (to_markdown(t3_csv) + "\n").encode())
+        write_bytes_atomic(out / "table4.csv", t4.to_csv(index=False).encode())
+        write_bytes_atomic(out / "table4.md", (to_markdown(t4_text, index=False) + "\n").encode())
+        fig8(frame, out / "fig8.png")
+        fig9(frame, out / "fig9.png")
+        fig_gaps(run.decisions, out / "gaps.png", run.config.traffic.min_time_gap)
+        write_bytes_atomic(out / "interactions.csv", frame.to_csv(index=False).encode())
+        text = "\n\n".join(
+            [
+                f"# bmpc report: {run_dir}",
+                f"{n_used} of {n_files} recordings used, {len(frame)} pedestrians "
+                f"(config {run.config_hash}, seed {run.seed}, model {run.model_sha256[:12]}), "
+                f"read in {read_s:.1f} s"
+                + (f"; {len(run.skipped)} unreadable skipped: {', '.join(run.skipped)}" if run.skipped else "")
+                + ". Everything below is computed from the .rrd recordings alone."
+                + (f"\n\n**Warning: {incomplete}.**" if incomplete else ""),
+                "## Definitions\n\n" + (definitions.__doc__ or "").split("\n\n", 1)[1].strip(),
+                "## Table III: simulation runs\n\n" + to_markdown(t3_csv),
+                "## Table IV: performance (mean [95 % bootstrap CI])\n\n" + to_markdown(t4_text, index=False),
+                "## Claims of Section V\n\n" + definitions.RULES + "\n\n" + to_markdown(verdicts, index=False),
+                "## Figures\n\n![Fig. 8](fig8.png)\n\n![Fig. 9](fig9.png)\n\n![Gaps offered and accepted](gaps.png)",
+            ]
+        )
+        write_bytes_atomic(out / "report.md", (text + "\n").encode())
     return Report(
         t3, t4, t4_text, verdicts, read_s, n_files, run.skipped, run.config_hash, n_used, run.seed, run.model_sha256, len(frame), incomplete
     )

@@ -488,8 +488,8 @@ def simulate_cmd(
             )
         except KeyboardInterrupt:
             progress.stop()
-            print(f"interrupted: finished episodes are kept in {run_dir}; run again with --resume", file=sys.stderr)
-            raise typer.Exit(130) from None
+            _STOP["said"] = f"finished episodes are kept in {run_dir}; run again with --resume"
+            raise
     if stats.done == 0:
         out.print(f"{run_dir}: all {stats.skipped} episodes already there; nothing to run")
         return
@@ -549,8 +549,8 @@ def sweep_cmd(
             table = run_sweep(chosen, model, out_dir, n, seed, k, scheduler, resume, on_setting, on_result)
         except KeyboardInterrupt:
             progress.stop()
-            print(f"interrupted: finished episodes are kept in {out_dir}; run again with --resume", file=sys.stderr)
-            raise typer.Exit(130) from None
+            _STOP["said"] = f"finished episodes are kept in {out_dir}; run again with --resume"
+            raise
         progress.update(sweep_bar, completed=len(chosen))
     keys = [c[: -len("_verdict")] for c in table.columns if c.endswith("_verdict")]
     mark = {"reproduced": "R", "contradicted": "C", "inconclusive": "I"}
@@ -816,11 +816,35 @@ def figure_cmd(
     out.print(f"wrote {out_file}: AV {result.av}, pedestrian {result.ped}, at {moments}; {result.rectangles} predicted rectangles")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is so that every ``finally`` runs (temporary folders go)."""
+
+
+_STOP: dict[str, str | None] = {"signal": None, "said": None}  # which signal stopped the command, what it kept
+
+
+def _terminate(signum: int, frame: object) -> None:
+    _STOP["signal"] = "SIGTERM"
+    raise Terminated()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    _STOP["signal"] = "Ctrl-C"
+    raise KeyboardInterrupt()
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: user errors become one line on stderr and exit code 2, never a traceback."""
+    """Entry point: user errors become one line on stderr and exit code 2, never a traceback;
+    Ctrl-C exits 130 and SIGTERM 143, each with one line, after cleaning up."""
+    import signal
+
     command = typer.main.get_command(app)
+    signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, _interrupt)
     try:
-        code = command.main(args=argv, prog_name="bmpc", standalone_mode=False)
+        code = command.main(args=argv, prog_name="bmpc", standalone_mode=False)  # typer returns 130 on an interrupt
+        if _STOP["signal"] is not None:
+            raise KeyboardInterrupt
     except typer.Exit as exc:
         code = exc.exit_code
     except typer.TyperException as exc:  # click's usage errors, vendored by typer
@@ -839,6 +863,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
         code = 2
     except (typer.Abort, KeyboardInterrupt):
-        print("interrupted", file=sys.stderr)
-        code = 130
+        term = _STOP["signal"] == "SIGTERM"
+        kept = _STOP["said"] or "nothing half-written was kept"
+        print(f"{'terminated (SIGTERM)' if term else 'interrupted'}: {kept}", file=sys.stderr)
+        code = 143 if term else 130
     sys.exit(code if isinstance(code, int) else 0)

@@ -100,6 +100,28 @@ def test_nothing_to_report(tmp_path):
     assert proc.returncode == 2 and "could be read" in proc.stderr
 
 
+def test_an_interrupted_report_leaves_the_previous_one_whole(run, monkeypatch):
+    """The report is written into a hidden folder and swapped in whole: stopped half-way (here in
+    its second figure), the previous report stays as it was and nothing hidden is left."""
+    from bmpc.analysis import report
+
+    folder = run / "run" / "report"
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("table3.csv", "fig9.png"):
+        (folder / name).write_text("the previous report")
+    before = sorted(p.name for p in folder.iterdir())
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "fig9", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        report.make_report(run / "run")
+    assert sorted(p.name for p in folder.iterdir()) == before
+    assert (folder / "table3.csv").read_text() == "the previous report"
+    assert not [p for p in (run / "run").iterdir() if p.name.startswith(".report")]
+
+
 def test_compare_puts_runs_side_by_side(run):
     """bmpc compare: the reference against a run with another setting, paired by episode and pedestrian."""
     assert run_cli("report", str(run / "run")).returncode == 0

@@ -4,6 +4,11 @@ the safety options' promise on the library, the command line."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pandas as pd
@@ -172,6 +177,26 @@ def test_the_table_columns_and_files(library_runs):
     csv = pd.read_csv(root / "options" / "scenarios.csv")
     assert list(csv["run"]) == list(opt["run"])
     assert run_index(root / "options", "runner") == int(opt.index[opt["run"] == "runner@50"][0])
+
+
+def test_sigterm_leaves_no_hidden_folder(tmp_path, model):
+    """SIGTERM (as a job scheduler sends it) mid-run: exit 143, one line, the staged folder removed."""
+    model_file = tmp_path / "gap.skops"
+    save_model(model, model_file)
+    cmd = [sys.executable, "-m", "bmpc.cli", "scenarios", "--model", str(model_file), "--out", str(tmp_path / "sc")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(tmp_path.glob(".sc-*/recordings/*/*.rrd")) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+        assert list(tmp_path.glob(".sc-*")), "the staged folder never appeared"
+        os.killpg(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 143 and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gap.skops"]
 
 
 def test_cli_runs_a_scenario_and_refuses_bad_input(tmp_path, model):

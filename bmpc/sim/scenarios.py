@@ -14,8 +14,6 @@ noise is drawn from ``pedestrian_streams(seed, index, j + 1)``: the same seed gi
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -23,7 +21,7 @@ from bmpc import record
 from bmpc.config import Config, config_hash, to_dict
 from bmpc.control import BMPC
 from bmpc.errors import InputError
-from bmpc.io import write_bytes_atomic
+from bmpc.io import staged_folder, write_bytes_atomic
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.record import EpisodeLog
 from bmpc.scenario.pedestrian import ScenarioPedestrian, line_of_sight
@@ -85,17 +83,8 @@ def run_library(
     a scenario folder is refused."""
     out_dir = Path(out_dir)
     check_out_dir(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
-    try:
+    with staged_folder(out_dir) as work:
         _run_all(base, model, runs, controllers, work, library_text, seed, on_run)
-        old = out_dir.with_name(f"{work.name}-old")
-        if out_dir.exists():
-            out_dir.rename(old)
-        work.rename(out_dir)
-        shutil.rmtree(old, ignore_errors=True)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
     return [record.recording_path(out_dir, c, r.index) for r in runs for c in controllers]
 
 
