@@ -45,16 +45,41 @@ def find_recordings(run_dir: Path) -> list[Path]:
     return files
 
 
+def misplacement(run_dir: Path, path: Path, meta: dict) -> str | None:
+    """Why a recording is not where its own metadata says it belongs in a run folder
+    (``recordings/<controller>/ped-<index>.rrd``), or None. A copy under another episode's name, a
+    recording of one controller in the other's folder and a nested old run are all left out."""
+    top = run_dir / RECORDINGS
+    if top not in path.parents:
+        return None  # a loose folder of recordings (not a run folder): nothing to check against
+    if path.parent.parent != top:
+        return f"nested below {top}/<controller>/ (an old run?)"
+    want = f"{meta.get('controller')}/ped-{int(meta.get('index', -1)):06d}.rrd"
+    have = f"{path.parent.name}/{path.name}"
+    if have != want:
+        return (
+            f"it records {meta.get('controller')} episode {meta.get('index')}, which belongs at {top}/{want} (a copy or a misplaced file?)"
+        )
+    return None
+
+
 def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> RunFrames:
     """Read every recording of a run; bad files are skipped with a warning naming them."""
     files = find_recordings(run_dir)
     recs, skipped = [], []
     for i, path in enumerate(files):
         try:
-            recs.append(read(path))
+            rec = read(path)
         except InputError as exc:
             warnings.warn(f"skipping {exc}", stacklevel=2)
             skipped.append(str(path))
+        else:
+            misplaced = misplacement(Path(run_dir), path, rec.meta)
+            if misplaced:
+                warnings.warn(f"leaving out {path}: {misplaced}", stacklevel=2)
+                skipped.append(str(path))
+            else:
+                recs.append(rec)
         if progress:
             progress(i + 1, len(files))
     if not recs:

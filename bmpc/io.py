@@ -61,6 +61,35 @@ def staged_folder(path: Path) -> Iterator[Path]:
         shutil.rmtree(work, ignore_errors=True)
 
 
+LOCK_FILE = ".bmpc.lock"
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path, what: str = "--out") -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (``folder/.bmpc.lock``, which names the holder's pid)
+    while a command writes it; a second writer is refused with one line naming that pid. The lock
+    is the kernel's (``flock``): it goes with the process, so a killed writer leaves none behind."""
+    import fcntl
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+            raise InputError(
+                f"{what} {folder}: another bmpc (pid {holder}) is writing this folder; wait for it or choose another"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        yield
+    finally:
+        os.close(fd)
+
+
 def json_bytes(obj: object) -> bytes:
     """Valid JSON (indented): NaN and infinite floats, which JSON has no word for, become null."""
 

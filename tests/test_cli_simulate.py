@@ -64,6 +64,34 @@ def test_simulate_resume_and_refusals(tmp_path, model_file):
     assert manifest["n"] == 3 and manifest["complete"] is False
 
 
+def test_one_writer_per_run_folder_and_resume_checks_the_recordings(tmp_path, model_file):
+    """A second simulate into a folder being written is refused naming the first one's pid; a
+    hand-edited manifest cannot make --resume accept recordings of another seed."""
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "50", "--controller", "baseline", "--workers", "1"]
+    first = subprocess.Popen([*cmd, "--out", str(run), "--model", str(model_file)], stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "manifest.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        proc = run_cli("simulate", "--n", "2", "--controller", "baseline", "--out", str(run), "--model", str(model_file), "--resume")
+        assert_user_error(proc, str(run), f"pid {first.pid}")
+        assert_user_error(run_cli("report", str(run)), f"pid {first.pid}")
+    finally:
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait()
+    while not _recordings(run):
+        proc = run_cli("simulate", "--n", "1", "--controller", "baseline", "--out", str(run), "--model", str(model_file), "--resume")
+        assert proc.returncode == 0, proc.stderr  # the killed writer's lock went with it
+    manifest = json.loads((run / "manifest.json").read_text())
+    manifest["seed"] = 9
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    proc = run_cli(
+        "simulate", "--n", "2", "--seed", "9", "--controller", "baseline", "--out", str(run), "--model", str(model_file), "--resume"
+    )
+    assert_user_error(proc, "was made with seed 0", "--resume")
+
+
 def test_a_huge_n_starts_at_once_and_stops_cleanly(tmp_path, model_file):
     """Submission is bounded: --n 1,000,000 writes its first episodes as soon as a small run would,
     and Ctrl-C (to the whole process group, as a terminal sends it) ends it with a short message."""

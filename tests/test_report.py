@@ -168,3 +168,23 @@ def test_compare_refuses_runs_of_another_seed_unless_allowed(run):
     proc = run_cli("compare", str(run / "run"), str(other), "--out", str(out_md), "--allow-mixed")
     assert proc.returncode == 0, proc.stderr
     assert list(pd.read_csv(run / "mixed.csv")["paired with"]) == ["(reference)", "other pedestrians"]
+
+
+def test_report_trusts_what_recordings_say_not_their_names(run, tmp_path):
+    """A recording copied over another episode, one in the other controller's folder and a nested
+    old run are named and left out (counted as skipped), never counted twice."""
+    copy = tmp_path / "run"
+    shutil.copytree(run / "run", copy, ignore=shutil.ignore_patterns("report", ".bmpc.lock"))
+    rec = copy / "recordings"
+    shutil.copy(rec / "bmpc" / "ped-000000.rrd", rec / "bmpc" / "ped-000001.rrd")  # a copy over episode 1
+    shutil.copy(rec / "bmpc" / "ped-000002.rrd", rec / "baseline" / "ped-000002.rrd")  # bmpc's, in baseline/
+    (rec / "old" / "bmpc").mkdir(parents=True)
+    shutil.copy(rec / "bmpc" / "ped-000003.rrd", rec / "old" / "bmpc" / "ped-000003.rrd")  # a nested old run
+    proc = run_cli("report", str(copy))
+    assert proc.returncode == 0, proc.stderr
+    for words in ("bmpc/ped-000001.rrd: it records bmpc episode 0", "baseline/ped-000002.rrd: it records bmpc episode 2", "nested below"):
+        assert words in proc.stderr
+    assert "3 skipped" in proc.stdout
+    inter = pd.read_csv(copy / "report" / "interactions.csv")
+    counts = inter.groupby("controller")["index"].apply(sorted).to_dict()
+    assert counts == {"bmpc": [0, 2, 3, 4, 5], "baseline": [0, 1, 3, 4, 5]}

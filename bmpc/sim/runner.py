@@ -32,7 +32,7 @@ from pathlib import Path
 
 from bmpc.config import Config, config_hash, differences, from_dict, to_dict
 from bmpc.errors import InputError
-from bmpc.io import write_bytes_atomic
+from bmpc.io import folder_lock, write_bytes_atomic
 from bmpc.record import MANIFEST, RECORDINGS, recording_path
 from bmpc.sim.episode import CONTROLLERS
 
@@ -185,6 +185,14 @@ def check_run_dir(run_dir: Path, cfg: Config, resume: bool, seed: int | None = N
             raise InputError(
                 f"--resume: {run_dir} was run with model sha256 {manifest['model_sha256'][:12]}, --model has {model_sha256[:12]}"
             )
+    if resume and has_recordings:  # the recordings themselves, not only the (editable) manifest
+        from bmpc.record import read
+
+        first = min((run_dir / RECORDINGS).rglob("*.rrd"))
+        meta = read(first).meta
+        for key, want in (("seed", seed), ("config_hash", config_hash(cfg)), ("model_sha256", model_sha256)):
+            if want is not None and meta.get(key) is not None and meta[key] != want:
+                raise InputError(f"--resume: {first} was made with {key} {str(meta[key])[:16]}, this run has {str(want)[:16]}")
     if run_dir.exists() and not run_dir.is_dir():
         raise InputError(f"--out {run_dir}: exists and is not a folder")
     missing = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
@@ -329,7 +337,10 @@ def simulate(
     run_dir = Path(run_dir)
     stats = RunStats()
     t0 = time.perf_counter()
-    with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, dashboard, announce) as client:
+    with (
+        folder_lock(run_dir),
+        contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, dashboard, announce) as client,
+    ):
         done_before = {c: present(run_dir, c, n) for c in controllers}
         total = n * len(controllers) - sum(len(v) for v in done_before.values())
         todo = ((c, i) for i in range(n) for c in controllers if i not in done_before[c])  # lazily: --n may be huge
