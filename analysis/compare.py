@@ -140,7 +140,12 @@ def write(runs: list[Path], out_file: Path, controller: str = "bmpc", allow_mixe
     from bmpc.io import write_bytes_atomic
     from bmpc.scenario.spec import INDEX_FILE
 
-    if all((Path(r) / INDEX_FILE).is_file() for r in runs):
+    kinds = {Path(r): (Path(r) / INDEX_FILE).is_file() for r in runs}
+    if len(set(kinds.values())) > 1:
+        scen = next(r for r, k in kinds.items() if k)
+        other = next(r for r, k in kinds.items() if not k)
+        raise InputError(f"compare: {scen} is a folder of bmpc scenarios, {other} is not; compare folders of one kind")
+    if all(kinds.values()):
         table, verdicts = compare_scenarios(runs)
         text = (
             f"# Scenario folders side by side (reference: {Path(runs[0]).name})\n\n{to_markdown(table, index=False)}\n\n"

@@ -165,6 +165,7 @@ def test_train_and_eval_commands_on_imported_data(tmp_path):
         ("sheet", ["no sheet 'FullData'"]),
         ("column", ["no column 'Pedestrian Speed Start Gap'"]),
         ("cell", ["row 3", "'Cumulative Wait time'", "not a number"]),
+        ("formula", ["row 3", "'Cumulative Wait time'", "empty (a formula cell without a saved value"]),
         ("no-accepted", ["no accepted gap"]),
         ("not-a-workbook", ["not an Excel workbook"]),
         ("negative-gap", ["row 2", "'WCExpectedGapStartGap'", "below 0"]),
@@ -179,9 +180,9 @@ def test_bad_workbooks(tmp_path, case, words):
     elif case == "column":
         i = COLUMNS.index("Pedestrian Speed Start Gap")
         _workbook(path, [r[:i] + r[i + 1 :] for r in SMALL], columns=[c for c in COLUMNS if c != "Pedestrian Speed Start Gap"])
-    elif case == "cell":
+    elif case in ("cell", "formula"):
         rows = [list(r) for r in SMALL]
-        rows[1][5] = "n/a"
+        rows[1][5] = "abc" if case == "cell" else "=B2+1"  # openpyxl saves a formula without its value
         _workbook(path, rows)
     elif case in ("negative-gap", "negative-wait", "boolean"):  # issue 24, case 14: imported silently before
         rows = [list(r) for r in SMALL]

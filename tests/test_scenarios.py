@@ -226,7 +226,8 @@ def test_cli_runs_a_scenario_and_refuses_bad_input(tmp_path, model):
 
 
 def test_compare_puts_scenario_folders_side_by_side(library_runs):
-    from bmpc.analysis.compare import compare_scenarios
+    from bmpc.analysis.compare import compare_scenarios, write
+    from bmpc.errors import InputError
 
     tables, root = library_runs
     summary, verdicts = compare_scenarios([root / "paper", root / "options"])
@@ -236,6 +237,11 @@ def test_compare_puts_scenario_folders_side_by_side(library_runs):
     assert set(verdicts.columns) == {"paper bmpc", "options bmpc"}
     assert verdicts.loc["ncap-far-50@40", "options bmpc"] == "pass"
     assert verdicts.loc["ncap-far-50@40", "paper bmpc"].startswith("FAIL (")
+    a_run = root / "not-scenarios"
+    a_run.mkdir(exist_ok=True)
+    with pytest.raises(InputError, match=r"is a folder of bmpc scenarios, .* is not"):  # not "run bmpc report" first
+        write([root / "paper", a_run], root / "mixed.md")
+    assert not (root / "mixed.md").exists()
 
 
 def test_the_same_seed_gives_the_same_run_and_another_seed_another(model):

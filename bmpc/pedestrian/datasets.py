@@ -105,7 +105,13 @@ def _numeric(path: Path, sheet: str, df: pd.DataFrame, column: str, minimum: flo
     bad = np.nonzero(~np.isfinite(values.to_numpy(dtype=float)))[0]
     if len(bad):
         i = int(bad[0])
-        raise InputError(f"{path}: sheet {sheet!r}, row {i + 2}, column {column!r}: not a number ({raw.iloc[i]!r})")
+        cell = raw.iloc[i]
+        what = (
+            "empty (a formula cell without a saved value? open and save the workbook in a spreadsheet program)"
+            if cell is None or (isinstance(cell, float | np.floating) and np.isnan(cell))
+            else f"not a number ({str(cell)[:40]!r})"
+        )
+        raise InputError(f"{path}: sheet {sheet!r}, row {i + 2}, column {column!r}: {what}")
     out = values.to_numpy(dtype=float)
     if minimum is not None and (out < minimum).any():
         i = int(np.nonzero(out < minimum)[0][0])
