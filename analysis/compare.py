@@ -22,8 +22,7 @@ import pandas as pd
 from bmpc.analysis.tables import bootstrap_ci, to_markdown
 from bmpc.config import ConfigError, differences, from_dict, to_dict
 from bmpc.errors import InputError
-from bmpc.record import MANIFEST
-from bmpc.sim.runner import read_manifest
+from bmpc.record import MANIFEST, read_manifest
 
 METRICS = ("t_des", "v_m")
 

@@ -36,8 +36,7 @@ class Report:
 def missing_episodes(run_dir: Path) -> str | None:
     """None for a complete run; else which episodes its manifest asks for that have no recording,
     and the command that finishes it."""
-    from bmpc.record import MANIFEST
-    from bmpc.sim.runner import completeness, read_manifest
+    from bmpc.record import MANIFEST, completeness, read_manifest
 
     if not (Path(run_dir) / MANIFEST).exists():
         return None

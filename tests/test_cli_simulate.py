@@ -233,7 +233,7 @@ GOOD_MANIFEST = {"config_hash": "0123456789abcdef", "config": {}, "seed": 0, "n"
 def test_a_malformed_manifest_is_one_line(tmp_path, manifest, words):
     # issue 24, case 6: these used to give tracebacks, or "run with --seed 0, this run has --seed 0"
     from bmpc.errors import InputError
-    from bmpc.sim.runner import read_manifest
+    from bmpc.record import read_manifest
 
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(InputError, match=r"manifest\.json") as err:

@@ -184,3 +184,28 @@ def test_on_course_flags_limit_the_options_to_the_present_course():
     for flags in ([True], [False]):
         a, b = CTRL_ROW.plan(ego, [rect], on_course=flags), mi.plan(ego, [rect], on_course=flags)
         assert a.sides == b.sides and abs(a.cost - b.cost) <= 1e-3 * max(1.0, abs(a.cost))
+
+
+def _rollout_by_steps(cfg: Config, ego: EgoState, accels: np.ndarray):
+    """The rollout's definition, one Euler step at a time."""
+    from bmpc.control.types import no_reverse
+
+    n, dt = cfg.horizon_steps, cfg.dt
+    x, v, a = np.empty(n + 1), np.empty(n + 1), np.array(accels, dtype=float)
+    x[0], v[0] = ego.x, ego.v
+    for k in range(n):
+        a[k] = no_reverse(v[k], a[k], dt)
+        x[k + 1] = x[k] - dt * v[k]
+        v[k + 1] = max(v[k] + dt * a[k], 0.0)
+    return x, v, a
+
+
+@SETTINGS
+@given(ego=egos, accel=st.floats(-10, 4), noise=st.lists(st.floats(-3, 3), min_size=CFG.horizon_steps, max_size=CFG.horizon_steps))
+def test_vectorised_rollout_is_the_step_by_step_one_bit_for_bit(ego, accel, noise):
+    from bmpc.control.types import rollout
+
+    ego = EgoState(ego.x, ego.v, ego.a)
+    for accels in (np.full(CFG.horizon_steps, accel), accel + np.asarray(noise)):  # the baseline's constant one, and any
+        for got, want in zip(rollout(CFG, ego, accels), _rollout_by_steps(CFG, ego, accels), strict=True):
+            assert np.array_equal(got, want)

@@ -88,13 +88,14 @@ def test_a_larger_n_extends_the_run(run, tmp_path, model_file):
     assert json.loads((copy / "manifest.json").read_text())["n"] == N + 1
 
 
-def _baseline_recording(model_file: Path, seed: int) -> bytes:
-    """One baseline episode's recording, made as a worker makes it (no cluster: quicker)."""
+def _baseline_recording(model_file: Path, seed: int, index: int = 99) -> bytes:
+    """Baseline episode ``index``'s recording, made as a worker makes it (no cluster: quicker);
+    it belongs at recordings/baseline/ped-<index>.rrd."""
     from bmpc.config import Config, to_dict
     from bmpc.sim.runner import run_task
 
     sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
-    res = run_task(to_dict(Config()), model_file.read_bytes(), "baseline", seed, 0, {"model_sha256": sha})
+    res = run_task(to_dict(Config()), model_file.read_bytes(), "baseline", seed, index, {"model_sha256": sha})
     return res["rrd"]
 
 

@@ -82,7 +82,8 @@ def test_mixed_configurations_are_not_mixed(run, tmp_path, model):
     assert proc.returncode == 0, proc.stderr
     mixed = tmp_path / "mixed"
     shutil.copytree(run / "run", mixed)
-    shutil.copy(other / "recordings" / "baseline" / "ped-000000.rrd", mixed / "recordings" / "baseline" / "ped-000099.rrd")
+    # the other configuration's episode 0 in place of this run's (where it belongs by its metadata)
+    shutil.copy(other / "recordings" / "baseline" / "ped-000000.rrd", mixed / "recordings" / "baseline" / "ped-000000.rrd")
     assert_user_error(run_cli("report", str(mixed)), "--config-hash")
     manifest = pd.read_json(run / "run" / "manifest.json", typ="series")
     proc = run_cli("report", str(mixed), "--config-hash", manifest["config_hash"])

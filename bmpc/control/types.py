@@ -109,11 +109,17 @@ def no_reverse(v: float, accel: float, dt: float) -> float:
 
 
 def rollout(cfg: Config, ego: EgoState, accels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Euler-integrate accelerations (clipped so the speed never goes below 0): x, v (N+1) and a (N)."""
+    """Euler-integrate accelerations (clipped so the speed never goes below 0): x, v (N+1) and a (N).
+
+    Vectorised as running sums (``np.cumsum`` adds in order, so each row is the same floating-point
+    sum as the step-by-step loop); from the first step where the speed would go below 0 on, the loop
+    (``no_reverse``) takes over."""
     n, dt = cfg.horizon_steps, cfg.dt
-    x, v, a = np.empty(n + 1), np.empty(n + 1), np.array(accels, dtype=float)
-    x[0], v[0] = ego.x, ego.v
-    for k in range(n):
+    a = np.array(accels, dtype=float)
+    v = np.cumsum(np.r_[ego.v, dt * a])
+    x = np.cumsum(np.r_[ego.x, -(dt * v[:-1])])
+    bad = np.flatnonzero((a < -v[:-1] / dt) | (v[1:] < 0.0))
+    for k in range(int(bad[0]) if len(bad) else n, n):
         a[k] = no_reverse(v[k], a[k], dt)
         x[k + 1] = x[k] - dt * v[k]
         v[k + 1] = max(v[k] + dt * a[k], 0.0)

@@ -33,7 +33,7 @@ from pathlib import Path
 from bmpc.config import Config, config_hash, differences, from_dict, to_dict
 from bmpc.errors import InputError
 from bmpc.io import folder_lock, write_bytes_atomic
-from bmpc.record import MANIFEST, RECORDINGS, recording_path
+from bmpc.record import MANIFEST, RECORDINGS, completeness, present, read_manifest, recording_path
 from bmpc.sim.episode import CONTROLLERS
 
 MAX_WORKERS = 256
@@ -126,40 +126,6 @@ def git_revision() -> tuple[str, bool]:
         return head.stdout.strip(), bool(status.stdout.strip())
     except (OSError, subprocess.SubprocessError):
         return "unknown", False
-
-
-MANIFEST_FIELDS: dict[str, tuple[type, ...]] = {  # field -> the JSON types it may have
-    "config_hash": (str,),
-    "config": (dict,),
-    "seed": (int,),
-    "n": (int,),
-    "controllers": (list,),
-}
-
-
-def read_manifest(run_dir: Path) -> dict:
-    """``DIR/manifest.json``, checked against ``MANIFEST_FIELDS`` (an object; seed and n whole
-    numbers >= 0, not booleans; controllers a list of known names): anything else is one line
-    naming the file and field."""
-    path = Path(run_dir) / MANIFEST
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: no manifest (not a bmpc run folder?)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise InputError(f"{path}: not valid JSON") from None
-    if not isinstance(data, dict):
-        raise InputError(f"{path}: must be a JSON object, not {type(data).__name__}")
-    for key, types in MANIFEST_FIELDS.items():
-        value = data.get(key)
-        if key not in data or not isinstance(value, types) or isinstance(value, bool):
-            raise InputError(f"{path}: field {key!r} must be {' or '.join(t.__name__ for t in types)}, got {value!r}"[:200])
-    if data["seed"] < 0 or data["n"] < 0:
-        raise InputError(f"{path}: fields 'seed' and 'n' must be >= 0")
-    unknown = [c for c in data["controllers"] if c not in ("bmpc", "baseline")]
-    if unknown or not data["controllers"]:
-        raise InputError(f"{path}: field 'controllers' must list bmpc and/or baseline, got {data['controllers']!r}")
-    return data
 
 
 def check_run_dir(run_dir: Path, cfg: Config, resume: bool, seed: int | None = None, model_sha256: str | None = None) -> None:
@@ -264,22 +230,6 @@ def _local_cluster(workers: int, dashboard: bool):
         death_timeout=DEATH_TIMEOUT,
         silence_logs=logging.ERROR,
     )
-
-
-def present(run_dir: Path, controller: str, n: int | None = None) -> set[int]:
-    """Episode indices (below ``n``) with a finished recording of ``controller`` in ``run_dir``."""
-    folder = Path(run_dir) / RECORDINGS / controller
-    found = set()
-    for f in folder.glob("ped-*.rrd") if folder.is_dir() else ():
-        stem = f.stem.removeprefix("ped-")
-        if stem.isdigit() and (n is None or int(stem) < n):
-            found.add(int(stem))
-    return found
-
-
-def completeness(run_dir: Path, manifest: dict) -> dict[str, int]:
-    """Per controller of the manifest, how many of its ``n`` episodes have a recording."""
-    return {c: len(present(run_dir, c, manifest["n"])) for c in manifest["controllers"]}
 
 
 def validate_run(
