@@ -228,18 +228,34 @@ class CompiledQP:
         self._ix = offsets[model.x.id], offsets[model.v.id], offsets[model.a.id]
         self._n_eq = int(data["dims"].zero)
         self._n_theta = start
+        self._theta_layout()
 
     def _apply(self, theta: np.ndarray):
         values = {p.id: theta[s].reshape(p.shape) if p.shape else theta[s][0] for p, s in zip(self._params, self._slices, strict=True)}
         P, q, d, A, b = self._param_prob.apply_parameters(values, keep_zeros=True, quad_obj=True)
         return sp.csc_array(P), np.asarray(q, dtype=float), float(d), sp.csc_array(A), np.asarray(b, dtype=float)
 
+    def _theta_layout(self) -> None:
+        """Where each ``QPInput`` field goes in theta, and theta's constant part (the limits) for the
+        comfortable and the hard limits: ``theta`` then fills in the fields, nothing else."""
+        m, n = self.model, self.model.cfg.horizon_steps
+        at = {p.id: sl for p, sl in zip(self._params, self._slices, strict=True)}
+        fields = {"x0": m.p_x0, "v0": m.p_v0, "a_prev": m.p_a_prev, "target": m.p_target, "lo": m.p_lo, "hi": m.p_hi, "lead": m.p_lead}
+        self._at = {name: at[p.id] for name, p in fields.items() if p.id in at}
+        self._base = {}
+        for hard in (False, True):
+            zero = QPInput(0.0, 0.0, 0.0, 0.0, np.zeros(n), np.zeros(n), np.zeros(n), hard)
+            values = m.values(zero)
+            base = np.zeros(self._n_theta)
+            for p, sl in zip(self._params, self._slices, strict=True):
+                base[sl] = values[p]
+            self._base[hard] = base
+
     def theta(self, qp: QPInput) -> np.ndarray:
         """The parameter vector, in the compiled order (the same values as ``Model.values``)."""
-        values = self.model.values(qp)
-        out = np.empty(self._n_theta)
-        for p, sl in zip(self._params, self._slices, strict=True):
-            out[sl] = values[p]
+        out = self._base[qp.hard].copy()
+        for name, sl in self._at.items():
+            out[sl] = getattr(qp, name)
         return out
 
     def result(self, qp: QPInput, theta: np.ndarray, z: np.ndarray, obj: float, iters: int, status: str) -> QPResult:
@@ -320,6 +336,9 @@ class DaqpQP(CompiledQP):
         # mostly zeros (a bound parameter moves one row): sparse products per solve
         sparse = lambda m: sp.csr_array(np.where(np.abs(m) > 1e-14 * max(1.0, np.abs(m).max()), m, 0.0))  # noqa: E731
         self._fT, self._hT, self._zpB, self._Psp, self._Qsp = map(sparse, (self._fT, self._hT, zpB, P, self._Q))
+        # the four maps of theta stacked: one sparse product per solve (row by row the same sums)
+        self._M = sp.csr_array(sp.vstack([self._fT, self._hT, self._zpB, self._Qsp]))
+        self._cuts = np.cumsum([self._fT.shape[0], self._hT.shape[0], self._zpB.shape[0]])
         self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
         self._lower = np.full(self._GN.shape[0], -1e30)  # one-sided rows: G N y <= h
         self._solver = daqp.Model()
@@ -331,8 +350,9 @@ class DaqpQP(CompiledQP):
     def solve(self, qp: QPInput) -> QPResult:
         m = self.model
         theta = self.theta(qp)
-        f = self._f0 + self._fT @ theta
-        h = self._h0 + self._hT @ theta
+        f_t, h_t, zp_t, q_t = np.split(self._M @ theta, self._cuts)
+        f = self._f0 + f_t
+        h = self._h0 + h_t
         try:
             if not self._ready:
                 flag, _ = self._solver.setup(self._H, f, self._GN, h, self._lower)
@@ -358,8 +378,8 @@ class DaqpQP(CompiledQP):
         if (self._GN @ y - h).max() > 1e-5 * max(1.0, float(np.abs(h).max())):  # never trust an infeasible "optimum"
             self._ready = False
             return _infeasible(m.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
-        z = self._zp0 + self._zpB @ theta + self._N @ y
-        obj = 0.5 * z @ (self._Psp @ z) + (self._q0 + self._Qsp @ theta) @ z
+        z = self._zp0 + zp_t + self._N @ y
+        obj = 0.5 * z @ (self._Psp @ z) + (self._q0 + q_t) @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
 
 

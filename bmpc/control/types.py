@@ -74,16 +74,7 @@ def validate(
     if ego.v < -1e-6:
         raise ValueError(f"ego.v must be >= 0 (speed along the direction of travel), got {ego.v}")
     ego = EgoState(float(ego.x), max(float(ego.v), 0.0), float(ego.a))
-    obs = []
-    for i, o in enumerate(obstacles):
-        arr = np.asarray(o, dtype=float)
-        if arr.shape != (n, 4):
-            raise ValueError(f"obstacle {i} must have shape ({n}, 4) (x_min, x_max, y_min, y_max per step), got {arr.shape}")
-        if not np.isfinite(arr).all():
-            raise ValueError(f"obstacle {i} has NaN or infinite values")
-        if (arr[:, 0] > arr[:, 1]).any() or (arr[:, 2] > arr[:, 3]).any():
-            raise ValueError(f"obstacle {i} has an inverted rectangle (x_min > x_max or y_min > y_max)")
-        obs.append(arr)
+    obs = _obstacles(n, obstacles)
     lead = None
     if leader is not None:
         lead = np.asarray(leader, dtype=float)
@@ -98,6 +89,32 @@ def validate(
             raise ValueError(f"pedestrian {i} must be 4 or 5 finite numbers (x, y, vx, vy[, crossing sign]), got {p!r}")
         peds.append(arr)
     return ego, obs, lead, peds
+
+
+def _obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """The obstacles as (n, 4) float arrays, all checked at once; a failure is named by the loop."""
+    try:
+        stack = np.asarray(obstacles, dtype=float) if len(obstacles) else np.zeros((0, n, 4))
+    except ValueError:  # ragged: the loop names the odd one
+        stack = None
+    if (
+        stack is not None
+        and stack.shape[1:] == (n, 4)
+        and np.isfinite(stack).all()
+        and not ((stack[:, :, 0] > stack[:, :, 1]) | (stack[:, :, 2] > stack[:, :, 3])).any()
+    ):
+        return list(stack)
+    obs = []
+    for i, o in enumerate(obstacles):
+        arr = np.asarray(o, dtype=float)
+        if arr.shape != (n, 4):
+            raise ValueError(f"obstacle {i} must have shape ({n}, 4) (x_min, x_max, y_min, y_max per step), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"obstacle {i} has NaN or infinite values")
+        if (arr[:, 0] > arr[:, 1]).any() or (arr[:, 2] > arr[:, 3]).any():
+            raise ValueError(f"obstacle {i} has an inverted rectangle (x_min > x_max or y_min > y_max)")
+        obs.append(arr)
+    return obs
 
 
 def no_reverse(v: float, accel: float, dt: float) -> float:

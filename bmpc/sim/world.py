@@ -292,15 +292,19 @@ class World:
         cfg, log = self.cfg, self.log
         present = self.present
         av_before, ped_before = before
-        for av_id, av in self.avs.items():
-            for w in present:
-                px, py = w.truth.position
-                hit = bool(swept_overlap(cfg, av_before.get(av_id, av.x), av.x, ped_before.get(w.id, (px, py)), (px, py)))
-                key = (av_id, w.id)
-                if hit and key not in self._in_contact:
-                    text = f"collision at AV speed {av.v:.2f} m/s, x {av.x:.2f}, pedestrian {w.id} ({px:.2f}, {py:.2f})"
-                    self._event("collision", t, text, av=av_id, ped=w.id, value=av.v)
-                (self._in_contact.add if hit else self._in_contact.discard)(key)
+        pairs = [(av_id, av, w) for av_id, av in self.avs.items() for w in present]
+        now = np.array([w.truth.position for _, _, w in pairs]).reshape(-1, 2)
+        then = np.array([ped_before.get(w.id, w.truth.position) for _, _, w in pairs]).reshape(-1, 2)
+        x0 = np.array([av_before.get(av_id, av.x) for av_id, av, _ in pairs])
+        x1 = np.array([av.x for _, av, _ in pairs])
+        hits = swept_overlap(cfg, x0, x1, (then[:, 0], then[:, 1]), (now[:, 0], now[:, 1]))  # every pair at once
+        for (av_id, av, w), hit in zip(pairs, hits.tolist(), strict=True):
+            px, py = w.truth.position
+            key = (av_id, w.id)
+            if hit and key not in self._in_contact:
+                text = f"collision at AV speed {av.v:.2f} m/s, x {av.x:.2f}, pedestrian {w.id} ({px:.2f}, {py:.2f})"
+                self._event("collision", t, text, av=av_id, ped=w.id, value=av.v)
+            (self._in_contact.add if hit else self._in_contact.discard)(key)
         for lead, av in itertools.pairwise(self.avs.values()):  # front-most first
             hit = overlaps_leader(cfg, av.x, lead.x)
             key = (av.id, -1)
