@@ -169,11 +169,14 @@ def count_passing(steps: pd.DataFrame, exit_t: float) -> int:
     """AVs that pass the pedestrian (not passed at an earlier step, passed at a later one, by exit_t).
 
     ``steps``: one row per AV step with ``av``, ``t`` and ``passed`` (rear beyond the pedestrian)."""
-    n = 0
-    for _, g in steps[steps["t"] <= exit_t + 1e-9].groupby("av", sort=False):
-        passed = g.sort_values("t")["passed"].to_numpy()
-        n += bool(len(passed) and not passed[0] and passed.any())
-    return n
+    keep = steps["t"].to_numpy() <= exit_t + 1e-9
+    av, t, passed = steps["av"].to_numpy()[keep], steps["t"].to_numpy()[keep], steps["passed"].to_numpy(dtype=bool)[keep]
+    if not len(av):
+        return 0
+    order = np.lexsort((t, av))  # by AV, then time
+    av, passed = av[order], passed[order]
+    starts = np.flatnonzero(np.r_[True, av[1:] != av[:-1]])
+    return int((~passed[starts] & np.logical_or.reduceat(passed, starts)).sum())
 
 
 def close_pass_steps(cfg: Config, dist: np.ndarray, v: np.ndarray, ped_y: np.ndarray) -> np.ndarray:

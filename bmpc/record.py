@@ -435,21 +435,34 @@ def _column(batch: pa.RecordBatch, name: str) -> np.ndarray:
     if pa.types.is_duration(col.type):
         return col.cast(pa.int64()).to_numpy(zero_copy_only=False) / 1e9
     if pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
-        return pc.list_flatten(col).to_numpy(zero_copy_only=False)
+        return col.flatten().to_numpy(zero_copy_only=False)
     return col.to_numpy(zero_copy_only=False)
 
 
-def _frame(batch: pa.RecordBatch) -> pd.DataFrame:
-    names = [n for n in batch.schema.names if not n.startswith("rerun.")]
-    out = {}
-    for n in names:
-        key = "t" if n == TIMELINE else n.split(":")[-1]
-        out[key] = _column(batch, n)
-    return pd.DataFrame(out)
+def _columns(batch: pa.RecordBatch) -> dict[str, np.ndarray]:
+    """A chunk's columns as numpy arrays, named as the analysis names them (``t`` for the timeline)."""
+    return {("t" if n == TIMELINE else n.split(":")[-1]): _column(batch, n) for n in batch.schema.names if not n.startswith("rerun.")}
+
+
+def _table(parts: list[dict[str, np.ndarray]], first: str, columns: list[str] | None = None) -> pd.DataFrame:
+    """One frame of the chunks' columns (each part already carrying ``first``, its entity's id),
+    column by column with numpy: one DataFrame per table, not one per chunk. Columns a part lacks
+    are left out, as ``pd.concat`` of per-chunk frames would fill them (none in our recordings)."""
+    if not parts:
+        return pd.DataFrame(columns=columns) if columns is not None else pd.DataFrame()
+    names = list(dict.fromkeys(n for part in parts for n in part))
+    names = [first] + [n for n in names if n != first]
+    if any(set(part) != set(names) for part in parts):  # unequal chunks: pandas aligns them
+        return pd.concat([pd.DataFrame(part)[[n for n in names if n in part]] for part in parts], ignore_index=True)
+    return pd.DataFrame({n: np.concatenate([part[n] for part in parts]) for n in names})
+
+
+ANALYSED = [f"/{EPISODE}", f"/{PEDS}/**", f"/{AVS}/**", f"/{EVENTS}/**"]  # what ``read`` decodes
 
 
 def read(path: Path) -> Recording:
-    """Read one recording written by ``encode``; a truncated or foreign file is an InputError."""
+    """Read one recording written by ``encode``; a truncated or foreign file is an InputError.
+    Only the entities the analysis uses are decoded (the scene, boxes and plots are for the viewer)."""
     from rerun.chunk import RrdReader
 
     path = Path(path)
@@ -458,33 +471,31 @@ def read(path: Path) -> Recording:
         apps = sorted({entry.application_id for entry in reader.recordings()})
         if apps and APP_ID not in apps:
             raise InputError(f"{path}: a recording of the Rerun application {', '.join(map(repr, apps))}, not of {APP_ID!r}")
-        chunks = list(reader.store().stream().to_chunks())
+        chunks = list(reader.store().stream().filter(content=ANALYSED).to_chunks())
     except InputError:
         raise
     except Exception as exc:  # rerun raises several types for unreadable files
         raise InputError(f"{path}: not a readable Rerun recording ({type(exc).__name__})") from None
-    parts: dict[str, list[pd.DataFrame]] = {"true": [], "estimate": [], "info": [], AVS: [], EVENTS: []}
+    parts: dict[str, list[dict[str, np.ndarray]]] = {"true": [], "estimate": [], "info": [], AVS: [], EVENTS: []}
     meta: dict | None = None
     for ch in chunks:
         entity = ch.entity_path.lstrip("/")
         head, *rest = entity.split("/")
         if entity == EPISODE:
-            row = _frame(ch.to_record_batch()).iloc[0]
+            row = {k: v[0] for k, v in _columns(ch.to_record_batch()).items()}
             meta = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
         elif head == PEDS and len(rest) == 2 and rest[1] in parts:
-            frame = _frame(ch.to_record_batch())
-            frame.insert(0, "ped", int(rest[0]))
-            parts[rest[1]].append(frame)
+            cols = _columns(ch.to_record_batch())
+            parts[rest[1]].append({"ped": np.full(len(next(iter(cols.values()))), int(rest[0])), **cols})
         elif head == AVS:
-            frame = _frame(ch.to_record_batch()).rename(columns={AV_STATE_FIELD: "state"})
-            frame.insert(0, "av", int(rest[0]))
-            parts[AVS].append(frame)
+            cols = _columns(ch.to_record_batch())
+            cols = {("state" if k == AV_STATE_FIELD else k): v for k, v in cols.items()}
+            parts[AVS].append({"av": np.full(len(cols["t"]), int(rest[0])), **cols})
         elif head == EVENTS:
             batch = ch.to_record_batch()
             if "value" in batch.schema.names:  # the AnyValues half; the TextLog half is for the viewer
-                frame = _frame(batch)
-                frame.insert(0, "kind", rest[0])
-                parts[EVENTS].append(frame)
+                cols = _columns(batch)
+                parts[EVENTS].append({"kind": np.full(len(cols["t"]), rest[0], dtype=object), **cols})
     if meta is None or "config_hash" not in meta:
         raise InputError(f"{path}: not a bmpc recording (no '{EPISODE}' entity)")
     version = meta.get("schema_version", 1)
@@ -495,13 +506,17 @@ def read(path: Path) -> Recording:
         )
     if not parts["true"] or not parts["estimate"] or not parts["info"]:
         raise InputError(f"{path}: recording has no pedestrian data (truncated?)")
-    true = pd.concat(parts["true"], ignore_index=True)
-    est = pd.concat(parts["estimate"], ignore_index=True).add_prefix("est_").rename(columns={"est_t": "t", "est_ped": "ped"})
-    ped = true.merge(est, on=["ped", "t"], how="outer").sort_values(["ped", "t"], ignore_index=True)
-    peds = pd.concat(parts["info"], ignore_index=True).sort_values("ped", ignore_index=True)
-    avs = pd.concat(parts[AVS], ignore_index=True).sort_values(["av", "t"], ignore_index=True) if parts[AVS] else pd.DataFrame()
-    columns = ["kind", "t", "av", "ped", "value"]
-    events = pd.concat(parts[EVENTS], ignore_index=True) if parts[EVENTS] else pd.DataFrame(columns=columns)
+    true = _table(parts["true"], "ped")
+    est = _table(parts["estimate"], "ped").add_prefix("est_").rename(columns={"est_t": "t", "est_ped": "ped"})
+    same_rows = len(true) == len(est) and all((true[k].to_numpy() == est[k].to_numpy()).all() for k in ("ped", "t"))
+    if same_rows:
+        ped = pd.concat([true, est.drop(columns=["ped", "t"])], axis=1)  # logged together, step by step: the merge's rows
+        ped = ped.sort_values(["ped", "t"], ignore_index=True, kind="stable")
+    else:
+        ped = true.merge(est, on=["ped", "t"], how="outer").sort_values(["ped", "t"], ignore_index=True)
+    peds = _table(parts["info"], "ped").sort_values("ped", ignore_index=True)
+    avs = _table(parts[AVS], "av").sort_values(["av", "t"], ignore_index=True) if parts[AVS] else pd.DataFrame()
+    events = _table(parts[EVENTS], "kind", ["kind", "t", "av", "ped", "value"])
     return Recording(path, meta, ped, avs, events, peds)
 
 
