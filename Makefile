@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed-stamp
 RUN_DIR ?= runs/default
 N       ?= 500
 
-.PHONY: setup test test-long run lint check-install clean
+.PHONY: setup test test-slow test-long run lint check-install clean
 
 # constraints.txt: the exact versions the README's figures were made with (pip freeze of that .venv).
 $(STAMP): pyproject.toml constraints.txt
@@ -21,8 +21,13 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
+# The quick suite (lint + every test but the long end-to-end ones); CI runs both.
 test: lint
-	$(BIN)/pytest -q -n 2 --dist loadfile --durations=10
+	$(BIN)/pytest -q -n 2 --dist loadfile --durations=10 -m "not slow"
+
+# The long end-to-end tests (marked slow: whole runs through Dask, kills, sweeps, retraining).
+test-slow: $(STAMP)
+	$(BIN)/pytest -q -n 2 --dist loadfile --durations=10 -m slow
 
 # The property tests with the long hypothesis profile (>= 10,000 examples per property).
 test-long: $(STAMP)

@@ -45,6 +45,7 @@ class Step:
     leader: np.ndarray | None
     pedestrians: list
     cls: str
+    on_course: list[bool] | None = None  # Mode.on_course per obstacle, as the world passed them
 
 
 @dataclass
@@ -58,9 +59,10 @@ class Capture:
         self.predict_s.append(seconds)
         self.gap_start.append(gap_started)
 
-    def planned(self, ego, obstacles, leader, pedestrians, plan: Plan) -> None:
+    def planned(self, ego, obstacles, leader, pedestrians, plan: Plan, on_course=None) -> None:
         cls = "hard" if plan.status in ("optimal-hard", "fallback") else ("free" if plan.state == "free" else "active")
-        self.steps.append(Step(ego, list(obstacles), None if leader is None else np.array(leader), list(pedestrians), cls))
+        course = None if on_course is None else list(on_course)
+        self.steps.append(Step(ego, list(obstacles), None if leader is None else np.array(leader), list(pedestrians), cls, course))
         self.windows.append((plan.windows, plan.combinations))
 
 
@@ -102,7 +104,7 @@ def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_sampl
     for c, steps in by_class.items():
         sf_t, sf_q, fl_t, fl_q, bl_t = [], [], [], [], []
         for step in steps:
-            plan = ctrl.plan(step.ego, step.obstacles, step.leader)
+            plan = ctrl.plan(step.ego, step.obstacles, step.leader, on_course=step.on_course)
             sf_t.append(plan.solve_time_s)
             sf_q.append(plan.qps)
             t0, count = time.perf_counter(), 0
@@ -118,7 +120,7 @@ def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_sampl
         blocks["clarabel_floor"][c] = _stats(fl_t, fl_q)
         blocks["baseline"][c] = _stats(bl_t)
         sample = [steps[j] for j in rng.choice(len(steps), size=min(mi_samples, len(steps)), replace=False)] if steps else []
-        mi_t = [mi.plan(s.ego, s.obstacles, s.leader).solve_time_s for s in sample]
+        mi_t = [mi.plan(s.ego, s.obstacles, s.leader, on_course=s.on_course).solve_time_s for s in sample]
         blocks["bmpc_mixed_integer"][c] = _stats(mi_t)
         if progress:
             progress(f"replaying {c}", CLASSES.index(c) + 1, len(CLASSES))
@@ -162,7 +164,7 @@ def run_crowd_bench(cfg: Config, model: GapModel, pedestrians: tuple[int, ...], 
     captured and replayed through ``BMPC.plan`` (side-fixed, ``mpc.solver``); a step that raises is
     counted, never hidden. JSON: ``{"scenario": {...}, "per_pedestrians": {K: {"steps", "qps_per_step",
     "median_ms", "p95_ms", "p99_ms", "raised", "max_obstacles", "max_windows", "max_combinations"}},
-    "targets": {...}}``; the targets are those of the issue for K = 4 (median <= 3 ms, p99 <= 10 ms)."""
+    "targets": {...}}``; the targets are for K = 4: median <= 3 ms, p99 <= 10 ms."""
     import dataclasses
 
     per: dict[str, dict] = {}
@@ -176,7 +178,7 @@ def run_crowd_bench(cfg: Config, model: GapModel, pedestrians: tuple[int, ...], 
         times, qps, raised = [], [], 0
         for step in capture.steps:
             try:
-                plan = ctrl.plan(step.ego, step.obstacles, step.leader, step.pedestrians)
+                plan = ctrl.plan(step.ego, step.obstacles, step.leader, step.pedestrians, step.on_course)
             except Exception:  # counted: the target is that no step raises
                 raised += 1
                 continue

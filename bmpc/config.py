@@ -93,6 +93,12 @@ class Vehicle:
     standstill_gap: float = _f(2.0, 0.0, 50.0, "bumper-to-bumper gap kept to the AV ahead at standstill [m]")
     # The time headway to the AV ahead is traffic.min_time_gap (Table II t_min), one value for both controllers.
 
+    def limits(self, hard: bool) -> tuple[float, float, float, float]:
+        """(a_min, a_max, j_min, j_max): the hard bounds, or the comfortable limits."""
+        if hard:
+            return self.a_min_hard, self.a_max_hard, self.j_min_hard, self.j_max_hard
+        return self.a_min_comf, self.a_max_comf, self.j_min_comf, self.j_max_comf
+
 
 @dataclass(frozen=True)
 class MPC:

@@ -8,8 +8,8 @@ between AVs. Both controllers keep it as their car-following headway (spacing to
 least L + standstill gap + t_min v). A drawn spawn gap is not clamped (``traffic.t_min_role =
 "headway"``, default); a spawn is only *held* while the new AV, appearing at x_spawn with its drawn
 speed, could not keep that headway to the rearmost AV with comfortable braking (``can_follow``).
-``t_min_role = "spawn-clamp"`` also clamps every drawn gap to at least t_min (the reading of an
-earlier version). Before t = 0 the stream is rolled forward at constant speeds so that the road
+``t_min_role = "spawn-clamp"`` also clamps every drawn gap to at least t_min (the other reading of
+Table II). Before t = 0 the stream is rolled forward at constant speeds so that the road
 between the spawn point and the crosswalk is already populated (``traffic.preroll``); there the hold
 also keeps the headway at t = 0 (nobody brakes in the preroll).
 """

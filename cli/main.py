@@ -1,4 +1,5 @@
-"""The ``bmpc`` command line: parse, validate, call the library, print. No logic of its own."""
+"""The ``bmpc`` command line: parse, validate, call the library, print (and, for now, the scoring,
+JSON and figures of a few commands, which belong in the library)."""
 
 from __future__ import annotations
 

@@ -239,6 +239,7 @@ def test_windows_of_one_crosswalk_share_a_side_exactly(cfg):
     assert len(merge(cfg, apart, windows(cfg, apart), 2)) == 1  # over the limit: joined, conservatively
 
 
+@pytest.mark.slow
 def test_mixed_integer_agrees_with_side_fixed(cfg, ctrl):
     """>= 30 scenarios with one unbroken window, >= 10 with both sides feasible, costs > 1 % apart."""
     from bmpc.control.collision import side_bounds
@@ -270,3 +271,17 @@ def test_mixed_integer_agrees_with_side_fixed(cfg, ctrl):
         assert m.sides == sf.sides
         checked += 1
         both += two
+
+
+def test_the_fallback_brakes_at_the_lower_hard_jerk_bound():
+    # issue 22: braking is bounded by j_min_hard (it braked at j_max_hard before; the same only while |j_min| = j_max)
+    import time
+
+    from bmpc.config import load_config
+
+    cfg = load_config(None, {"vehicle.j_min_hard": -5.0})
+    plan = BMPC(cfg)._fallback(EgoState(40.0, 12.0, 0.0), 0, "test", time.perf_counter(), 0, 0)
+    jerk = np.diff(np.r_[0.0, plan.a]) / cfg.dt
+    assert plan.status == "fallback"
+    assert np.allclose(jerk[:4], -5.0)  # -5 m/s^3 until the hard deceleration bound is reached
+    assert plan.a.min() >= cfg.vehicle.a_min_hard - 1e-12

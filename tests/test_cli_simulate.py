@@ -28,6 +28,7 @@ def _recordings(run: Path) -> list[Path]:
     return sorted((run / "recordings").rglob("*.rrd"))
 
 
+@pytest.mark.slow
 def test_simulate_resume_and_refusals(tmp_path, model_file):
     run = tmp_path / "run"
     proc = run_cli("simulate", "--n", "2", "--out", str(run), "--model", str(model_file), "--workers", "2")
@@ -64,6 +65,7 @@ def test_simulate_resume_and_refusals(tmp_path, model_file):
     assert manifest["n"] == 3 and manifest["complete"] is False
 
 
+@pytest.mark.slow
 def test_one_writer_per_run_folder_and_resume_checks_the_recordings(tmp_path, model_file):
     """A second simulate into a folder being written is refused naming the first one's pid; a
     hand-edited manifest cannot make --resume accept recordings of another seed."""
@@ -153,6 +155,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_remote_cluster_survives_a_killed_worker(tmp_path, model_file):
     """A separately started scheduler and worker; one worker process is killed mid-run."""
     dask = str(Path(sys.executable).with_name("dask"))

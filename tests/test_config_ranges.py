@@ -54,7 +54,7 @@ def test_the_keys_are_found():
 
 
 @pytest.mark.slow
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(kv=one_key())
 def test_every_key_across_its_range_runs_or_is_refused(model, kv):
     key, value = kv

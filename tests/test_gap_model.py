@@ -53,6 +53,7 @@ def test_foreign_and_tampered_files_are_refused(tmp_path):
         load_model(tmp_path / "missing.skops")
 
 
+@pytest.mark.slow
 def test_predictions_do_not_depend_on_the_split_seed(cfg, dataset):
     dec = dataset[1].to_pandas()
     dec = dec[dec["session"] < 500]  # half the default set: the less data, the more a noise weight would show

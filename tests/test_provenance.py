@@ -187,6 +187,7 @@ def test_kill_an_embedded_worker_mid_run(tmp_path, model_file):
 # -- bad input: one line naming the file, flag or key; exit 2; nothing written -----------------------
 
 
+@pytest.mark.slow
 def test_bad_input(tmp_path, run, model_file):
     out = tmp_path / "new"
     base = ["simulate", "--n", "1", "--out", str(out), "--model", str(model_file)]
@@ -204,6 +205,7 @@ def test_bad_input(tmp_path, run, model_file):
     assert _snapshot(no_manifest) == before
 
 
+@pytest.mark.slow
 def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
     (tmp_path / "empty").mkdir()
     with socket.socket() as dashboard_port:  # Dask's default dashboard port taken: still no port warning
@@ -219,6 +221,7 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
             assert "8787" not in proc.stderr and "already in use" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow
 def test_foreign_and_truncated_recordings(tmp_path, run):
     import rerun as rr
     from rerun.chunk import Chunk, ChunkStore
@@ -250,6 +253,7 @@ def test_view_refusals(tmp_path, run):
         assert_user_error(run_cli("view", str(run), "--web", "--port", str(port)), f"--port {port}", "in use")
 
 
+@pytest.mark.slow
 def test_one_worker_and_two_give_the_same_report(run, tmp_path, model_file):
     copy = tmp_path / "two"
     shutil.copytree(run, copy)

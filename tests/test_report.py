@@ -63,6 +63,7 @@ def test_bad_file_is_skipped_with_a_warning(run, tmp_path):
     assert "1 skipped" in proc.stdout
 
 
+@pytest.mark.slow
 def test_mixed_configurations_are_not_mixed(run, tmp_path, model):
     other = tmp_path / "other"
     save_model(model, tmp_path / "m.skops")
@@ -123,6 +124,7 @@ def test_an_interrupted_report_leaves_the_previous_one_whole(run, monkeypatch):
     assert not [p for p in (run / "run").iterdir() if p.name.startswith(".report")]
 
 
+@pytest.mark.slow
 def test_compare_puts_runs_side_by_side(run):
     """bmpc compare: the reference against a run with another setting, paired by episode and pedestrian."""
     assert run_cli("report", str(run / "run")).returncode == 0
@@ -156,6 +158,7 @@ def test_compare_puts_runs_side_by_side(run):
     assert rec.read_bytes() == before
 
 
+@pytest.mark.slow
 def test_compare_refuses_runs_of_another_seed_unless_allowed(run):
     """Paired differences between different pedestrians mean nothing: refused, or allowed and said."""
     assert run_cli("report", str(run / "run")).returncode == 0

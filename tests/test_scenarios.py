@@ -199,6 +199,7 @@ def test_sigterm_leaves_no_hidden_folder(tmp_path, model):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gap.skops"]
 
 
+@pytest.mark.slow
 def test_cli_runs_a_scenario_and_refuses_bad_input(tmp_path, model):
     model_file = tmp_path / "gap.skops"
     save_model(model, model_file)

@@ -121,6 +121,7 @@ def test_fit_growth_recovers_a_known_drift(cfg, drift_sd):
     assert abs(across - drift_sd) <= 0.15 * drift_sd + 0.01
 
 
+@pytest.mark.slow
 def test_fit_predictor_writes_a_fragment_that_config_takes(tmp_path):
     df = _turning_tracks(np.random.default_rng(2), 45, 0.2, steps=120)
     lines = []

@@ -71,10 +71,7 @@ class BaselineFSM:
             spacing = ego.x - (lead[0] + dt * v_lead)  # lead[0] is at t + dt; the leader drives toward -x
             desired = veh.length + veh.standstill_gap + cfg.traffic.min_time_gap * ego.v
             target = min(target, b.gap_gain * (spacing - desired) + b.rel_speed_gain * (v_lead - ego.v))
-        if self.state == "hard-stop":
-            lo, hi = veh.j_min_hard, veh.j_max_hard
-        else:
-            lo, hi = veh.j_min_comf, veh.j_max_comf
+        _, _, lo, hi = veh.limits(self.state == "hard-stop")
         target = min(max(target, veh.a_min_hard), veh.a_max_comf)
         accel = float(np.clip(target, ego.a + lo * dt, ego.a + hi * dt))
         x, v, a = rollout(cfg, ego, np.full(cfg.horizon_steps, accel))

@@ -5,7 +5,8 @@ collision constraints (eq. 4-5, ``collision``). The disjunction "yield or pass" 
 two ways:
 
 - ``mode="side-fixed"`` (default): every window of active rows gets one side; each combination of
-  sides is a convex QP (Clarabel through ``FastQP``); the cheapest feasible one wins. Combinations
+  sides is a convex QP (DAQP through ``DaqpQP`` by default, ``mpc.solver = "clarabel"``: Clarabel
+  through ``ClarabelQP``); the cheapest feasible one wins. Combinations
   that provably cannot be feasible (a bound outside the set reachable within the acceleration and
   speed limits, or crossing lower and upper bounds) are not solved.
 - ``mode="mixed-integer"``: one binary per obstacle and active row with big-M, solved by SCIP
@@ -16,7 +17,7 @@ hard bounds ("optimal-hard"); with ``predictor.standing_may_go`` (careful profil
 obstacles of the pedestrians' present courses only (``Mode.on_course``: without the crossings
 that may or may not happen; too late to keep a way to stop for those, the AV passes); if that
 fails too, the strongest braking the hard bounds allow, accel = max(a_min_hard,
-ego.a - j_max_hard dt, -v/dt) ("fallback", with the reason). A solver
+ego.a + j_min_hard dt, -v/dt) ("fallback", with the reason). A solver
 fault (the solver raises, returns NaN, reports a numerical error or runs out of iterations) gives
 that fallback at once, its reason naming the fault: a plan is always returned.
 The controller keeps no state between calls: one instance serves any number of AVs.
@@ -33,7 +34,7 @@ import numpy as np
 
 from bmpc.config import Config
 from bmpc.control.collision import Window, merge, reachable, side_bounds, windows, with_clearance, yield_only
-from bmpc.control.qp import DaqpQP, FastQP, Model, QPInput, QPResult, qp_variant
+from bmpc.control.qp import ClarabelQP, DaqpQP, Model, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, no_reverse, rollout, validate
 
 MODES = ("side-fixed", "mixed-integer")
@@ -48,7 +49,7 @@ class BMPC:
         self.model = Model(self.config)
         # The QP compiled four times: with and without the position bounds and the car-following
         # rows; ``solve_qp`` picks the smallest one that holds every bound that is set.
-        backend = DaqpQP if self.config.mpc.solver == "daqp" else FastQP
+        backend = DaqpQP if self.config.mpc.solver == "daqp" else ClarabelQP
         self._fast = {(p, f): backend(Model(self.config, p, f)) for p in (False, True) for f in (False, True)}
 
     # -- helpers --------------------------------------------------------------------------------
@@ -78,8 +79,8 @@ class BMPC:
         cfg = self.config
         veh, dt = cfg.vehicle, cfg.dt
         accels, a = np.empty(cfg.horizon_steps), ego.a
-        for k in range(cfg.horizon_steps):  # brake ever harder at the hard jerk bound
-            a = max(veh.a_min_hard, a - veh.j_max_hard * dt)
+        for k in range(cfg.horizon_steps):  # brake ever harder at the hard jerk bound (braking: the lower one)
+            a = max(veh.a_min_hard, a + veh.j_min_hard * dt)
             accels[k] = a
         x, v, acc = rollout(cfg, ego, accels)  # clips a_0 at -v/dt
         return Plan(

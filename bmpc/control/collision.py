@@ -207,8 +207,7 @@ def reachable(cfg: Config, x0: float, v0: float, hard: bool) -> tuple[np.ndarray
     """Bounds on x_{k+1} that any plan within the acceleration and speed limits respects (jerk
     ignored, so the true reachable set is smaller): (furthest travelled = lowest x, least = highest x)."""
     veh, n, dt = cfg.vehicle, cfg.horizon_steps, cfg.dt
-    a_min = veh.a_min_hard if hard else veh.a_min_comf
-    a_max = veh.a_max_hard if hard else veh.a_max_comf
+    a_min, a_max, _, _ = veh.limits(hard)
     steps = np.arange(n)
     out = []
     for a in (a_max, a_min):  # constant acceleration until a speed bound, then that bound

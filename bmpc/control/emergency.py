@@ -46,7 +46,7 @@ def braking(cfg: Config, a0: float, hard: bool) -> np.ndarray:
     """Accelerations (N,) of jerk-limited braking from ``a0``: down at the jerk bound to the
     deceleration bound (comfortable or hard) and held there."""
     veh, n, dt = cfg.vehicle, cfg.horizon_steps, cfg.dt
-    a_min, j_min = (veh.a_min_hard, veh.j_min_hard) if hard else (veh.a_min_comf, veh.j_min_comf)
+    a_min, _, j_min, _ = veh.limits(hard)
     return np.maximum(a_min, min(a0, 0.0) + j_min * dt * np.arange(1, n + 1))
 
 

@@ -83,10 +83,7 @@ class HandBuiltQP:
         q[self.iv + 1 : self.iv + n + 1] = -2 * self.ws * veh.v_ref
         q[self.ia] = -2 * self.wj * qp.a_prev
         c = self.wt * qp.target**2 + self.wj * qp.a_prev**2 + self.ws * n * veh.v_ref**2
-        if qp.hard:
-            a_lo, a_hi, j_lo, j_hi = veh.a_min_hard, veh.a_max_hard, veh.j_min_hard, veh.j_max_hard
-        else:
-            a_lo, a_hi, j_lo, j_hi = veh.a_min_comf, veh.a_max_comf, veh.j_min_comf, veh.j_max_comf
+        a_lo, a_hi, j_lo, j_hi = veh.limits(qp.hard)
         lo, hi = np.full(self.m, -big * 10), np.full(self.m, big * 10)
         lo[0] = hi[0] = qp.x0
         lo[1] = hi[1] = qp.v0

@@ -17,11 +17,13 @@ upper bound on every x_{k+1} (the collision constraints of eq. 4 once each windo
 +-``inactive_bound`` where none applies); and the car-following constraint
 x_{k+1} - h v_{k+1} >= leader_k + L + gap_0.
 
-Every parameter enters affinely, so the problem is DPP and is compiled once. The hot path
-(``FastQP``) takes the compiled problem data from cvxpy once, records the affine maps from the
-parameter values to the QP vectors (q, b) and the constant, and then feeds Clarabel directly,
-updating only q and b in place. ``CvxpyQP`` solves the same problem through ``Problem.solve``; a
-test checks that the two agree.
+Every parameter enters affinely, so the problem is DPP and is compiled once. ``CompiledQP`` takes
+the compiled problem data from cvxpy once and records the affine maps from the parameter values to
+the QP vectors (q, b) and the constant. Two backends solve it on the hot path: ``DaqpQP``
+(``mpc.solver = "daqp"``, default) eliminates the equalities once and hands the dense QP in the
+control inputs to DAQP, a dual active-set solver; ``ClarabelQP`` (``mpc.solver = "clarabel"``, the
+interior-point reference) feeds Clarabel directly, updating only q and b in place. ``CvxpyQP``
+solves the same problem through ``Problem.solve``; tests check that all three agree.
 """
 
 from __future__ import annotations
@@ -139,10 +141,7 @@ class Model:
     def values(self, qp: QPInput) -> dict[cp.Parameter, float | np.ndarray]:
         """The value of every parameter for ``qp``."""
         veh, dt = self.cfg.vehicle, self.cfg.dt
-        if qp.hard:
-            a_min, a_max, j_min, j_max = veh.a_min_hard, veh.a_max_hard, veh.j_min_hard, veh.j_max_hard
-        else:
-            a_min, a_max, j_min, j_max = veh.a_min_comf, veh.a_max_comf, veh.j_min_comf, veh.j_max_comf
+        a_min, a_max, j_min, j_max = veh.limits(qp.hard)
         return {
             self.p_x0: qp.x0,
             self.p_v0: qp.v0,
@@ -268,7 +267,7 @@ class CompiledQP:
         return QPResult(True, z[ix : ix + n + 1].copy(), z[iv : iv + n + 1].copy(), z[ia : ia + n].copy(), cost, iters, status)
 
 
-class FastQP(CompiledQP):
+class ClarabelQP(CompiledQP):
     """The compiled QP fed to Clarabel directly; only q and b change between solves (``mpc.solver
     = "clarabel"``, the interior-point reference)."""
 

@@ -106,7 +106,7 @@ class RunStats:
 
 def _versions() -> dict[str, str]:
     out = {}
-    for name in ("bmpc", "numpy", "cvxpy", "clarabel", "scikit-learn", "filterpy", "rerun-sdk", "dask", "distributed", "pandas"):
+    for name in ("bmpc", "numpy", "cvxpy", "clarabel", "daqp", "scikit-learn", "filterpy", "rerun-sdk", "dask", "distributed", "pandas"):
         with contextlib.suppress(metadata.PackageNotFoundError):
             out[name] = metadata.version(name)
     return out

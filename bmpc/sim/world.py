@@ -76,7 +76,9 @@ class Probe(Protocol):
 
     def predicted(self, seconds: float, gap_started: bool) -> None: ...
 
-    def planned(self, ego: EgoState, obstacles: list[np.ndarray], leader: np.ndarray | None, pedestrians: list, plan: Plan) -> None: ...
+    def planned(
+        self, ego: EgoState, obstacles: list[np.ndarray], leader: np.ndarray | None, pedestrians: list, plan: Plan, on_course: list[bool]
+    ) -> None: ...
 
 
 @dataclass
@@ -266,7 +268,7 @@ class World:
                 self._event("emergency", t, plan.reason, av=av_id, ped=trigger.ped, value=ego.v)
             (self._emergency.add if trigger is not None else self._emergency.discard)(av_id)
             if self.probe is not None:
-                self.probe.planned(ego, obstacles.rects, leader, obstacles.pedestrians, plan)
+                self.probe.planned(ego, obstacles.rects, leader, obstacles.pedestrians, plan, obstacles.on_course)
             self._walk_predictions(t, av_id, plan, obstacles)
             if plan.status == "fallback":
                 self._event("fallback", t, plan.reason, av=av_id, value=ego.v)
