@@ -11,28 +11,89 @@ from __future__ import annotations
 import json
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from bmpc.analysis.definitions import interactions
 from bmpc.config import Config, from_dict
 from bmpc.errors import InputError
-from bmpc.record import RECORDINGS, Recording, read
+from bmpc.record import MANIFEST, PREDICTION_STRIDE, RECORDINGS, Recording, read, read_geometry, read_manifest
 
 
 @dataclass
-class RunFrames:
+class Run:
+    """A run folder read into pandas (``bmpc.load_run``): every frame has ``controller`` and
+    ``index`` (the episode) first; times ``t`` are seconds of the episode's ``sim_time``.
+
+    Attributes
+    ----------
+    config : Config
+        The configuration the recordings were made with.
+    interactions : DataFrame
+        One row per (controller, index, ped): the report's metrics (``analysis/definitions.py``).
+    episodes : DataFrame
+        One row per recording: its metadata (seed, n_avs, time_capped, duration_s, model, ...).
+    avs : DataFrame
+        One row per AV and control step: x, v, a, jerk, status, state, sides, cost, solve_time_s, ...
+    pedestrians : DataFrame
+        One row per pedestrian and step: the truth (x, y, vx, vy, state) and the AVs' estimate (est_*).
+    events : DataFrame
+        One row per event: kind, t, av, ped, value (decisions: accepted).
+    decisions : DataFrame
+        One row per gap offered to a deciding pedestrian: ped, t, gap, accepted.
+    manifest : dict or None
+        ``DIR/manifest.json`` (None for a loose folder of recordings).
+    paths : list of Path
+        The recordings used, in the order of ``episodes``.
+    """
+
     config: Config
     config_hash: str
-    interactions: pd.DataFrame  # one row per (controller, index, ped)
-    av_steps: pd.DataFrame  # one row per AV step: controller, index, av, t, x, v, a, jerk, ...
-    decisions: pd.DataFrame  # one row per gap offered to a deciding pedestrian: controller, index, ped, t, gap, accepted
+    interactions: pd.DataFrame
+    av_steps: pd.DataFrame  # the same as ``avs`` (the report's name)
+    decisions: pd.DataFrame
     skipped: list[str]
     seed: int = 0
     model_sha256: str = "unknown"
     n_read: int = 0  # recordings read (before selecting one configuration)
+    episodes: pd.DataFrame = field(default_factory=pd.DataFrame)
+    pedestrians: pd.DataFrame = field(default_factory=pd.DataFrame)
+    events: pd.DataFrame = field(default_factory=pd.DataFrame)
+    manifest: dict | None = None
+    paths: list[Path] = field(default_factory=list)
+
+    @property
+    def avs(self) -> pd.DataFrame:
+        return self.av_steps
+
+    def predictions(self) -> pd.DataFrame:
+        """The retained predicted rectangles every 0.5 s of the horizon, per pedestrian and step
+        (read on demand: it decodes the recordings' boxes): controller, index, ped, t, mode (0, 1,
+        ... in the order the step retained them, 0 "keep"), row (0 at t + 0.5 s), x_min, x_max,
+        y_min, y_max, cross (a crossing mode's rectangle)."""
+        per_mode = max(self.config.horizon_steps // PREDICTION_STRIDE, 1)
+        parts = []
+        for (controller, index), path in zip(self.episodes[["controller", "index"]].itertuples(index=False), self.paths, strict=True):
+            for ped, (times, rects, cross) in read_geometry(path).rects.items():
+                for t, r, c in zip(times, rects, cross, strict=True):
+                    if len(r):
+                        part = pd.DataFrame(r, columns=["x_min", "x_max", "y_min", "y_max"])
+                        part.insert(0, "row", np.arange(len(r)) % per_mode)
+                        part.insert(0, "mode", np.arange(len(r)) // per_mode)
+                        part.insert(0, "t", t)
+                        part.insert(0, "ped", ped)
+                        part["cross"] = c
+                        parts.append(part.assign(controller=controller, index=index))
+        if not parts:
+            return pd.DataFrame(columns=["controller", "index", "ped", "t", "mode", "row", "x_min", "x_max", "y_min", "y_max", "cross"])
+        out = pd.concat(parts, ignore_index=True)
+        return out[["controller", "index", *[c for c in out.columns if c not in ("controller", "index")]]]
+
+
+RunFrames = Run  # the report's earlier name
 
 
 def find_recordings(run_dir: Path) -> list[Path]:
@@ -99,10 +160,43 @@ def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[
         raise InputError(f"{run_dir}: recordings of config {chosen} come from different seeds or models: {listing}")
     cfg = from_dict(json.loads(recs[0].meta["config"]))
     rows = [row for r in recs for row in interactions(cfg, r)]
-    av_steps = pd.concat([r.avs.assign(controller=r.meta["controller"], index=int(r.meta["index"])) for r in recs], ignore_index=True)
+    av_steps = pd.concat([_keyed(r, r.avs) for r in recs], ignore_index=True)
     frame = pd.DataFrame(rows).sort_values(["controller", "index", "ped"], ignore_index=True)
     seed, model = provenance(recs[0].meta)
-    return RunFrames(cfg, chosen, frame, av_steps, decisions(recs), skipped, seed, model, n_read)
+    episodes = pd.DataFrame([_episode_row(r.meta) for r in recs])
+    pedestrians = pd.concat([_keyed(r, r.pedestrian) for r in recs], ignore_index=True)
+    events = pd.concat([_keyed(r, r.events) for r in recs if len(r.events)] or [pd.DataFrame()], ignore_index=True)
+    manifest = read_manifest(run_dir) if (Path(run_dir) / MANIFEST).exists() else None
+    return Run(
+        cfg,
+        chosen,
+        frame,
+        av_steps,
+        decisions(recs),
+        skipped,
+        seed,
+        model,
+        n_read,
+        episodes,
+        pedestrians,
+        events,
+        manifest,
+        [r.path for r in recs],
+    )
+
+
+def _keyed(rec: Recording, frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` with the episode's controller and index as its first columns."""
+    out = frame.copy()
+    out.insert(0, "index", int(rec.meta["index"]))
+    out.insert(0, "controller", rec.meta["controller"])
+    return out
+
+
+def _episode_row(meta: dict) -> dict:
+    """A recording's metadata as one row (the configuration's JSON left out: ``Run.config``)."""
+    row = {"controller": meta["controller"], "index": int(meta["index"])}
+    return row | {k: v for k, v in meta.items() if k not in ("config", "controller", "index")}
 
 
 def provenance(meta: dict) -> tuple[int, str]:

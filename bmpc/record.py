@@ -175,6 +175,49 @@ class EpisodeLog:
     def count(self, kind: str) -> int:
         return sum(e.kind == kind for e in self.events)
 
+    def to_frames(self) -> Recording:
+        """The episode as the frames ``read`` gives back from its recording (the same columns, in
+        the same order, and values), straight from the log: no .rrd round trip. ``path`` is None
+        ``meta`` the log's own (without the configuration and schema version ``encode`` adds), and times
+        as the recording keeps them (whole nanoseconds: 4.1 s reads back as 4.099999999)."""
+        by_name = sorted  # Rerun keeps a chunk's AnyValues components in name order; so does read
+        ped_parts, info_parts, av_parts = [], [], []
+        for j, p in self.peds.items():
+            info_parts.append({"ped": np.array([j]), **{k: np.array([p.info[k]]) for k in by_name(PED_INFO)}})
+            if not p.t:
+                continue
+            cols = {"ped": np.full(len(p.t), j), "t": _as_recorded(p.t)}
+            cols |= {k: np.asarray(p.truth[k]) for k in by_name(p.truth)}
+            cols |= {f"est_{k}": np.asarray(p.estimate[k]) for k in by_name(p.estimate)}
+            ped_parts.append(cols)
+        for av_id, tr in self.avs.items():
+            if not tr.t:
+                continue
+            n = len(tr.t)
+            fields = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(tr, f)) for f in AV_FIELDS}
+            fields |= {"spawn_t": np.full(n, tr.spawn_t), "arrival_t": np.full(n, np.nan if tr.arrival_t is None else tr.arrival_t)}
+            cols = {"av": np.full(n, av_id), "t": _as_recorded(tr.t)}
+            cols |= {("state" if k == AV_STATE_FIELD else k): fields[k] for k in by_name(fields)}
+            av_parts.append(cols)
+        event_parts = []
+        for kind in EVENT_KINDS:
+            evs = [e for e in self.events if e.kind == kind]
+            if evs:
+                extra = {
+                    "av": np.array([e.av for e in evs]),
+                    "ped": np.array([e.ped for e in evs]),
+                    "value": np.array([e.value for e in evs]),
+                }
+                if kind == "decision":
+                    extra["accepted"] = np.array([e.accepted for e in evs])
+                cols = {"kind": np.full(len(evs), kind, dtype=object), "t": _as_recorded([e.t for e in evs])}
+                event_parts.append(cols | {k: extra[k] for k in by_name(extra)})
+        pedestrian = _table(ped_parts, "ped").sort_values(["ped", "t"], ignore_index=True, kind="stable")
+        avs = _table(av_parts, "av").sort_values(["av", "t"], ignore_index=True) if av_parts else pd.DataFrame()
+        peds = _table(info_parts, "ped").sort_values("ped", ignore_index=True)
+        events = _table(event_parts, "kind", ["kind", "t", "av", "ped", "value"])
+        return Recording(None, dict(self.meta), pedestrian, avs, events, peds)
+
 
 APP_ID = "bmpc"
 TIMELINE = "sim_time"
@@ -196,6 +239,11 @@ fallback and emergency (the emergency layer's hard braking, its text the reason)
 AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations", "windows", "combinations")
 # Rerun keys AnyValues components by name across entities: the controller's state gets its own name.
 AV_STATE_FIELD = "controller_state"
+
+
+def _as_recorded(t) -> np.ndarray:
+    """Times [s] as a recording gives them back: Rerun keeps durations in whole nanoseconds."""
+    return (np.asarray(t, dtype=float) * 1e9).astype(np.int64) / 1e9
 
 
 def _time(t) -> list[rr.TimeColumn]:
@@ -422,7 +470,7 @@ def _box_colors(cfg: Config, ped: PedTrack) -> np.ndarray:
 class Recording:
     """One episode read back: its metadata and per-entity frames (one row per logged time)."""
 
-    path: Path
+    path: Path | None  # None: from ``EpisodeLog.to_frames``
     meta: dict
     pedestrian: pd.DataFrame  # ped, t, x, y, vx, vy, state, est_x, ..., p_cross, gap_p
     avs: pd.DataFrame  # av, t, x, v, a, jerk, status, state, sides, cost, solve_time_s, iterations, spawn_t, arrival_t

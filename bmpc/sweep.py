@@ -112,19 +112,32 @@ def run_sweep(
     on_result: Callable | None = None,
 ) -> pd.DataFrame:
     """Simulate and report every setting; writes and returns the sweep table."""
+    import contextlib
+
     from bmpc.analysis.report import make_report
-    from bmpc.sim.runner import dask_client, simulate, validate_run
+    from bmpc.sim.runner import SYNCHRONOUS, dask_client, simulate, validate_run
 
     out_dir = Path(out_dir)
     folders = [s.folder(out_dir, i) for i, s in enumerate(settings_)]
     for s, folder in zip(settings_, folders, strict=True):  # every check before anything is written
         validate_run(s.config, model_path, folder, n, ("bmpc", "baseline"), workers, resume, seed=seed)
     rows = []
-    with dask_client(workers, scheduler) as client:
+    with contextlib.nullcontext() if scheduler == SYNCHRONOUS else dask_client(workers, scheduler) as client:
         for i, (s, folder) in enumerate(zip(settings_, folders, strict=True)):
             if on_setting is not None:
                 on_setting(i, s)
-            simulate(s.config, model_path, folder, n, seed, workers=workers, resume=resume, on_result=on_result, client=client)
+            simulate(
+                s.config,
+                model_path,
+                folder,
+                n,
+                seed,
+                workers=workers,
+                scheduler=scheduler,
+                resume=resume,
+                on_result=on_result,
+                client=client,
+            )
     for s, folder in zip(settings_, folders, strict=True):
         rep = make_report(folder)
         row: dict[str, Any] = {"setting": s.label, "overrides": json.dumps(s.overrides, sort_keys=True), "config_hash": rep.config_hash}

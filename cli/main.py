@@ -436,7 +436,12 @@ def simulate_cmd(
     workers: Annotated[
         int | None, typer.Option(min=1, help="Worker processes of the embedded Dask cluster [default: one per core].")
     ] = None,
-    scheduler: Annotated[str | None, typer.Option(help="Use an existing Dask scheduler instead, e.g. tcp://HOST:8786.")] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            help="Use an existing Dask scheduler instead, e.g. tcp://HOST:8786; 'synchronous': every episode in this process, no cluster."
+        ),
+    ] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Finish a run in --out: only the missing episodes run.")] = False,
     dashboard: Annotated[bool, typer.Option("--dashboard", help="Serve the Dask dashboard (on 127.0.0.1) and print its address.")] = False,
     config: ConfigOpt = None,
@@ -517,7 +522,12 @@ def sweep_cmd(
     workers: Annotated[
         int | None, typer.Option(min=1, help="Worker processes of the embedded Dask cluster [default: one per core].")
     ] = None,
-    scheduler: Annotated[str | None, typer.Option(help="Use an existing Dask scheduler instead, e.g. tcp://HOST:8786.")] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            help="Use an existing Dask scheduler instead, e.g. tcp://HOST:8786; 'synchronous': every episode in this process, no cluster."
+        ),
+    ] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Finish a sweep in --out: only the missing episodes run.")] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,

@@ -232,6 +232,39 @@ def _local_cluster(workers: int, dashboard: bool):
     )
 
 
+SYNCHRONOUS = "synchronous"  # simulate(scheduler=...): in this process, no cluster
+
+
+def _submitted(client, cfg_data: dict, model_bytes: bytes, todo: Iterator, seed: int, provenance: dict) -> Iterator[dict]:
+    """The episodes of ``todo`` run on ``client``'s workers, as they finish: at most
+    IN_FLIGHT_PER_WORKER per worker in flight (a lazy ``todo`` of any length, flat memory); closed
+    early (an error, Ctrl-C), it cancels what is still in flight."""
+    from distributed import as_completed
+
+    model_future = client.scatter(model_bytes, broadcast=True)
+    live: set = set()  # submitted, not yet handed out
+
+    def submit(c: str, i: int):
+        fut = client.submit(run_task, cfg_data, model_future, c, seed, i, provenance, key=f"episode-{c}-{seed}-{i}", pure=False)
+        live.add(fut)
+        return fut
+
+    window = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
+    in_flight = as_completed([submit(c, i) for c, i in itertools.islice(todo, window)])
+    try:
+        for fut in in_flight:
+            res = fut.result()
+            live.discard(fut)
+            fut.release()
+            following = next(todo, None)
+            if following is not None:
+                in_flight.add(submit(*following))
+            yield res
+    finally:
+        for fut in live:
+            fut.cancel()
+
+
 def validate_run(
     cfg: Config,
     model_path: Path,
@@ -256,7 +289,7 @@ def validate_run(
     load_model(model_path)  # a clear error for a missing or foreign model
     model_bytes = Path(model_path).read_bytes()
     check_run_dir(Path(run_dir), cfg, resume, seed, hashlib.sha256(model_bytes).hexdigest())
-    if scheduler is not None:
+    if scheduler is not None and scheduler != SYNCHRONOUS:
         with dask_client(workers, scheduler):
             pass
     return model_bytes
@@ -280,16 +313,17 @@ def simulate(
     """Run ``n`` episodes per controller into ``run_dir``; see the module docstring.
 
     ``client``: a Dask client to run on (``bmpc sweep`` runs every setting on one cluster);
-    without one, a cluster is started (or ``scheduler`` joined) for this run."""
-    from distributed import as_completed
-
+    without one, a cluster is started (or ``scheduler`` joined) for this run. ``scheduler =
+    "synchronous"`` (Dask's name for it) runs every episode in this process, one after the other,
+    with no cluster at all (a notebook, a debugger): the same recordings."""
+    serial = scheduler == SYNCHRONOUS and client is None
     model_bytes = validate_run(cfg, model_path, run_dir, n, controllers, workers, resume, seed=seed)  # scheduler: checked on connect
     run_dir = Path(run_dir)
     stats = RunStats()
     t0 = time.perf_counter()
     with (
         folder_lock(run_dir),
-        contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, dashboard, announce) as client,
+        contextlib.nullcontext(client) if client is not None or serial else dask_client(workers, scheduler, dashboard, announce) as client,
     ):
         done_before = {c: present(run_dir, c, n) for c in controllers}
         total = n * len(controllers) - sum(len(v) for v in done_before.values())
@@ -324,26 +358,14 @@ def simulate(
             write_bytes_atomic(run_dir / ".gitignore", b"*\n")
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
         cfg_data = to_dict(cfg)
-        model_future = client.scatter(model_bytes, broadcast=True)
-
-        live: set = set()  # submitted, not yet written
-
-        def submit(c: str, i: int):
-            fut = client.submit(run_task, cfg_data, model_future, c, seed, i, provenance, key=f"episode-{c}-{seed}-{i}", pure=False)
-            live.add(fut)
-            return fut
-
-        window = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
-        in_flight = as_completed([submit(c, i) for c, i in itertools.islice(todo, window)])
+        tasks = (
+            (run_task(cfg_data, model_bytes, c, seed, i, provenance) for c, i in todo)
+            if serial
+            else _submitted(client, cfg_data, model_bytes, todo, seed, provenance)
+        )
         try:
-            for fut in in_flight:
-                res = fut.result()
+            for res in tasks:
                 write_bytes_atomic(recording_path(run_dir, res["controller"], res["index"]), res.pop("rrd"))
-                live.discard(fut)
-                fut.release()
-                following = next(todo, None)
-                if following is not None:
-                    in_flight.add(submit(*following))
                 stats.done += 1
                 stats.collisions[res["controller"]] += res["collisions"]
                 stats.episode_s += res["episode_s"]
@@ -352,10 +374,10 @@ def simulate(
                 stats.worker_maxrss[res["pid"]] = max(stats.worker_maxrss.get(res["pid"], 0), res["maxrss"])
                 if on_result is not None:
                     on_result(res, stats, total)
-        except BaseException:
-            for fut in live:
-                fut.cancel()
-            raise
+        finally:
+            close = getattr(tasks, "close", None)
+            if close is not None:
+                close()  # the submitted generator cancels what is still in flight
         counts = completeness(run_dir, manifest)
         manifest["complete"] = all(k == manifest["n"] for k in counts.values())
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())

@@ -1,0 +1,95 @@
+"""The Python face of bmpc, for notebooks and scripts (exported from ``bmpc``).
+
+>>> import bmpc
+>>> run = bmpc.simulate(20, "runs/notebook", scheduler="synchronous")  # in this process, no cluster
+>>> run.interactions.groupby("controller")[["t_des", "v_m", "d_ped"]].mean()
+>>> run = bmpc.load_run("runs/default")                                # any run folder, read once
+>>> log = bmpc.run_episode(bmpc.Config(), bmpc.load_model("data/models/gap_acceptance.skops"), "bmpc", 0, 3)
+>>> log.to_frames().avs                                                # one episode, no recording
+
+``simulate`` writes the same run folder as ``bmpc simulate`` (recordings, manifest) and returns it
+read back; ``load_run`` is the reader ``bmpc report`` uses.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bmpc.analysis.frames import Run
+from bmpc.analysis.frames import load_run as _load_run
+from bmpc.config import Config
+from bmpc.pedestrian.gap_model import MODEL_FILE
+from bmpc.sim.episode import CONTROLLERS
+from bmpc.sim.runner import simulate as _simulate
+
+DEFAULT_MODEL = Path("data/models") / MODEL_FILE
+
+
+def load_run(run_dir: str | Path, config_hash: str | None = None) -> Run:
+    """Read a run folder (or any folder of recordings) into pandas.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A folder written by ``bmpc simulate`` (or ``bmpc.simulate``), ``bmpc scenarios`` or ``bmpc sweep``.
+    config_hash : str, optional
+        Which configuration to read when the folder mixes several (as ``bmpc report --config-hash``).
+
+    Returns
+    -------
+    Run
+        Frames ``interactions``, ``episodes``, ``avs``, ``pedestrians``, ``events``, ``decisions``,
+        ``predictions()`` (on demand), with ``config`` and ``manifest``.
+
+    Raises
+    ------
+    bmpc.errors.InputError
+        No such folder, no readable recording, or recordings of several configurations, seeds or models.
+    """
+    return _load_run(Path(run_dir), config_hash)
+
+
+def simulate(
+    n: int,
+    out: str | Path,
+    *,
+    seed: int = 0,
+    controllers: tuple[str, ...] = CONTROLLERS,
+    config: Config | None = None,
+    model: str | Path = DEFAULT_MODEL,
+    workers: int = 2,
+    scheduler: str | None = None,
+    resume: bool = False,
+) -> Run:
+    """Simulate ``n`` pedestrians per controller into the run folder ``out`` and read it back.
+
+    Parameters
+    ----------
+    n : int
+        Episodes per controller.
+    out : str or Path
+        The run folder (new, or with ``resume`` one of the same seed, configuration and model).
+    seed : int
+        The run's seed: episode i of a seed is the same episode for every controller.
+    controllers : tuple of str
+        ``("bmpc", "baseline")`` by default.
+    config : Config, optional
+        The configuration (default: ``Config()``, the paper's reproduction).
+    model : str or Path
+        The gap-acceptance model (``bmpc train-ped``).
+    workers : int
+        Dask worker processes of the embedded cluster.
+    scheduler : str, optional
+        None: an embedded Dask cluster of ``workers`` processes; ``"synchronous"``: every episode in
+        this process, one after the other (no cluster: a notebook, a debugger); else the address of
+        a running Dask scheduler. The recordings are the same either way.
+    resume : bool
+        Keep the finished episodes of ``out`` and run the rest.
+
+    Returns
+    -------
+    Run
+        ``load_run(out)``.
+    """
+    _simulate(config if config is not None else Config(), Path(model), Path(out), n, seed, tuple(controllers), workers, scheduler, resume)
+    return load_run(out)

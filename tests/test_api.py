@@ -1,0 +1,57 @@
+"""The Python API: ``bmpc.simulate`` in this process, ``bmpc.load_run`` and ``EpisodeLog.to_frames``."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import bmpc
+from bmpc import record
+from bmpc.config import load_config
+from bmpc.pedestrian.gap_model import save_model
+from bmpc.sim.episode import run_episode
+
+
+def test_the_package_exports_the_api_lazily():
+    assert bmpc.load_run.__module__ == "bmpc.api" and bmpc.simulate.__module__ == "bmpc.api"
+    assert bmpc.Config is load_config(None, {}).__class__
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        bmpc.nothing  # noqa: B018
+
+
+def test_an_episode_log_gives_the_frames_its_recording_gives(model, tmp_path):
+    cfg = load_config(None, {"sim.pedestrians": 3, "sim.time_cap": 40.0})
+    for controller in ("bmpc", "baseline"):
+        log = run_episode(cfg, model, controller, 0, 2)
+        assert log.count("decision") > 0  # a decision's "accepted" column is compared too
+        path = tmp_path / f"{controller}.rrd"
+        path.write_bytes(record.encode(cfg, log))
+        rec, frames = record.read(path), log.to_frames()
+        for name in ("pedestrian", "avs", "events", "peds"):
+            pd.testing.assert_frame_equal(getattr(frames, name), getattr(rec, name), check_exact=True)
+        assert frames.path is None and frames.meta["index"] == 2
+
+
+def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path):
+    save_model(model, tmp_path / "m.skops")
+    cfg = load_config(None, {"sim.time_cap": 30.0})
+    run = bmpc.simulate(2, tmp_path / "run", seed=4, config=cfg, model=tmp_path / "m.skops", scheduler="synchronous")
+    assert sorted(run.episodes[["controller", "index"]].itertuples(index=False)) == [
+        ("baseline", 0),
+        ("baseline", 1),
+        ("bmpc", 0),
+        ("bmpc", 1),
+    ]
+    assert (run.episodes["seed"] == 4).all() and run.manifest["seed"] == 4 and run.manifest["complete"]
+    assert len(run.interactions) == 4 and run.config == cfg
+    for frame in (run.avs, run.pedestrians, run.events):
+        assert list(frame.columns[:2]) == ["controller", "index"] and len(frame)
+    # one AV row per control step, as the interactions count them
+    steps = run.avs.groupby(["controller", "index"]).size()
+    counted = run.interactions.groupby(["controller", "index"])["control_steps"].first()
+    assert steps.sort_index().tolist() == counted.sort_index().tolist()
+    pred = run.predictions()
+    assert {"x_min", "x_max", "y_min", "y_max", "cross", "mode", "row"} <= set(pred.columns)
+    assert (pred["x_min"] <= pred["x_max"]).all() and pred["row"].max() == cfg.horizon_steps // record.PREDICTION_STRIDE - 1
+    again = bmpc.load_run(tmp_path / "run")
+    pd.testing.assert_frame_equal(again.interactions, run.interactions)
+    assert np.isfinite(run.interactions["t_des"]).any()
