@@ -24,6 +24,11 @@ pedestrian of the episode, 0 the first; ``<id>``: an AV):
 | ``plots/{speed,accel,solve_time_ms}/<id>`` | Scalars | time series for the viewer |
 | ``events/<kind>`` | TextLog + AnyValues | one entity per kind of ``EVENT_KINDS``: av ped value (decision: accepted) |
 
+Bodies (``world/pedestrians/<j>/true``, the scene's ground) are drawn as filled boxes: the stored
+half size is the outline's centre line and the line radius covers the rest (``_filled``), so the
+drawn extent is half size + radius (a pedestrian: 0.125 + 0.125 m, the full ``body_size`` of 0.5
+m); measure bodies from ``pedestrian.body_size`` (or half size + radius), not the half size alone.
+
 A pedestrian is logged from their arrival to the end of the episode. ``windows``: active windows of
 the step before merging; ``combinations``: side combinations solved for after merging
 (``bmpc.control.collision.merge``); both 0 for the baseline. ``side`` (near/far) and
