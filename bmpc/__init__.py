@@ -4,7 +4,7 @@ Blocks, in the order data flows: ``config`` -> ``pedestrian`` (ground-truth beha
 features, gap-acceptance classifier, hybrid-automaton predictor) -> ``control`` (B-MPC, baseline
 FSM) -> ``sim`` (world, episodes, parallel runs) -> ``record`` (Rerun schema) -> ``analysis``.
 
-The Python API (``bmpc.api``, loaded on first use): ``simulate``, ``load_run``, ``Run``,
+The Python API (``bmpc.api``, loaded on first use): ``simulate``, ``load_run``, ``scenarios``, ``Run``,
 ``run_episode``, ``Config``, ``load_config``, ``load_model``.
 """
 
@@ -13,6 +13,7 @@ __version__ = "0.1.0"
 _API = {
     "simulate": ("bmpc.api", "simulate"),
     "load_run": ("bmpc.api", "load_run"),
+    "scenarios": ("bmpc.api", "scenarios"),
     "Run": ("bmpc.analysis.frames", "Run"),
     "run_episode": ("bmpc.sim.episode", "run_episode"),
     "Config": ("bmpc.config", "Config"),

@@ -6,6 +6,7 @@
 >>> run = bmpc.load_run("runs/default")                                # any run folder, read once
 >>> log = bmpc.run_episode(bmpc.Config(), bmpc.load_model("data/models/gap_acceptance.skops"), "bmpc", 0, 3)
 >>> log.to_frames().avs                                                # one episode, no recording
+>>> table = bmpc.scenarios("runs/scenarios", only=["ncap-near-25@30"])  # the scenario table
 
 ``simulate`` writes the same run folder as ``bmpc simulate`` (recordings, manifest) and returns it
 read back; ``load_run`` is the reader ``bmpc report`` uses.
@@ -13,7 +14,10 @@ read back; ``load_run`` is the reader ``bmpc report`` uses.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+
+import pandas as pd
 
 from bmpc.analysis.frames import Run
 from bmpc.analysis.frames import load_run as _load_run
@@ -93,3 +97,50 @@ def simulate(
     """
     _simulate(config if config is not None else Config(), Path(model), Path(out), n, seed, tuple(controllers), workers, scheduler, resume)
     return load_run(out)
+
+
+def scenarios(
+    out: str | Path,
+    *,
+    only: Sequence[str] | None = None,
+    config: Config | None = None,
+    model: str | Path = DEFAULT_MODEL,
+    controllers: tuple[str, ...] = CONTROLLERS,
+    seed: int = 0,
+    library: str | Path | None = None,
+) -> pd.DataFrame:
+    """Run the scenario library (as ``bmpc scenarios``) into ``out`` and return its table.
+
+    Parameters
+    ----------
+    out : str or Path
+        The scenario folder (new, or an earlier scenario folder, which is replaced once the runs finish).
+    only : sequence of str, optional
+        Scenario names, or NAME@SPEED for one test speed (default: every run of the library).
+    config : Config, optional
+        The configuration (default: ``Config()``).
+    model : str or Path
+        The gap-acceptance model.
+    controllers : tuple of str
+        ``("bmpc", "baseline")`` by default.
+    seed : int
+        The measurement noise's seed.
+    library : str or Path, optional
+        A scenario library TOML (default: the packaged one).
+
+    Returns
+    -------
+    DataFrame
+        One row per (run, controller): the verdicts and metrics of ``DIR/scenarios.csv``.
+    """
+    from bmpc.analysis.scenarios import write_tables
+    from bmpc.pedestrian.gap_model import load_model
+    from bmpc.scenario.spec import LIBRARY, load_library, runs
+    from bmpc.sim.scenarios import check_out_dir, run_library
+
+    cfg = config if config is not None else Config()
+    path = Path(library) if library is not None else LIBRARY
+    todo = runs(load_library(cfg, path), list(only) if only is not None else None)
+    check_out_dir(Path(out))
+    run_library(cfg, load_model(Path(model)), todo, tuple(controllers), Path(out), path.read_text(), seed)
+    return write_tables(Path(out))

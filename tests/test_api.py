@@ -55,3 +55,10 @@ def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path):
     again = bmpc.load_run(tmp_path / "run")
     pd.testing.assert_frame_equal(again.interactions, run.interactions)
     assert np.isfinite(run.interactions["t_des"]).any()
+
+
+def test_scenarios_returns_the_table_it_writes(model, tmp_path):
+    save_model(model, tmp_path / "m.skops")
+    table = bmpc.scenarios(tmp_path / "sc", only=["ncap-near-25@30"], model=tmp_path / "m.skops")
+    assert sorted(table["controller"]) == ["baseline", "bmpc"] and (table["run"] == "ncap-near-25@30").all()
+    pd.testing.assert_frame_equal(table, pd.read_csv(tmp_path / "sc" / "scenarios.csv"), check_dtype=False)
