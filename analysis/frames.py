@@ -93,9 +93,6 @@ class Run:
         return out[["controller", "index", *[c for c in out.columns if c not in ("controller", "index")]]]
 
 
-RunFrames = Run  # the report's earlier name
-
-
 def find_recordings(run_dir: Path) -> list[Path]:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -124,7 +121,7 @@ def misplacement(run_dir: Path, path: Path, meta: dict) -> str | None:
     return None
 
 
-def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> RunFrames:
+def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> Run:
     """Read every recording of a run; bad files are skipped with a warning naming them."""
     files = find_recordings(run_dir)
     recs, skipped = [], []

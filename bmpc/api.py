@@ -14,7 +14,7 @@ read back; ``load_run`` is the reader ``bmpc report`` uses.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -108,6 +108,7 @@ def scenarios(
     controllers: tuple[str, ...] = CONTROLLERS,
     seed: int = 0,
     library: str | Path | None = None,
+    on_run: Callable | None = None,
 ) -> pd.DataFrame:
     """Run the scenario library (as ``bmpc scenarios``) into ``out`` and return its table.
 
@@ -127,6 +128,8 @@ def scenarios(
         The measurement noise's seed.
     library : str or Path, optional
         A scenario library TOML (default: the packaged one).
+    on_run : callable, optional
+        Called with (run, controller, log) after each run (a progress bar).
 
     Returns
     -------
@@ -142,5 +145,5 @@ def scenarios(
     path = Path(library) if library is not None else LIBRARY
     todo = runs(load_library(cfg, path), list(only) if only is not None else None)
     check_out_dir(Path(out))
-    run_library(cfg, load_model(Path(model)), todo, tuple(controllers), Path(out), path.read_text(), seed)
+    run_library(cfg, load_model(Path(model)), todo, tuple(controllers), Path(out), path.read_text(), seed, on_run)
     return write_tables(Path(out))

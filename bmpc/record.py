@@ -182,7 +182,7 @@ class EpisodeLog:
 
     def to_frames(self) -> Recording:
         """The episode as the frames ``read`` gives back from its recording (the same columns, in
-        the same order, and values), straight from the log: no .rrd round trip. ``path`` is None
+        the same order, and values), straight from the log: no .rrd round trip. ``path`` is None,
         ``meta`` the log's own (without the configuration and schema version ``encode`` adds), and times
         as the recording keeps them (whole nanoseconds: 4.1 s reads back as 4.099999999)."""
         by_name = sorted  # Rerun keeps a chunk's AnyValues components in name order; so does read
@@ -199,8 +199,7 @@ class EpisodeLog:
             if not tr.t:
                 continue
             n = len(tr.t)
-            fields = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(tr, f)) for f in AV_FIELDS}
-            fields |= {"spawn_t": np.full(n, tr.spawn_t), "arrival_t": np.full(n, np.nan if tr.arrival_t is None else tr.arrival_t)}
+            fields = _av_values(tr)
             cols = {"av": np.full(n, av_id), "t": _as_recorded(tr.t)}
             cols |= {("state" if k == AV_STATE_FIELD else k): fields[k] for k in by_name(fields)}
             av_parts.append(cols)
@@ -244,6 +243,13 @@ fallback and emergency (the emergency layer's hard braking, its text the reason)
 AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_time_s", "iterations", "windows", "combinations")
 # Rerun keys AnyValues components by name across entities: the controller's state gets its own name.
 AV_STATE_FIELD = "controller_state"
+
+
+def _av_values(track: AVTrack) -> dict[str, np.ndarray]:
+    """The ``avs/<id>`` AnyValues of one AV, by their recorded names (``encode`` and ``to_frames``)."""
+    n = len(track.t)
+    out = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
+    return out | {"spawn_t": np.full(n, track.spawn_t), "arrival_t": np.full(n, np.nan if track.arrival_t is None else track.arrival_t)}
 
 
 def _as_recorded(t) -> np.ndarray:
@@ -432,9 +438,8 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
             plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
             out.append(_static_row(f"{AV_BOX}/{av_id}/plan", rr.Points2D, radii=[0.25], colors=[color]))
             send(f"{AV_BOX}/{av_id}/plan", ta, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
-        fields = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
-        arrival = np.full(n, np.nan if track.arrival_t is None else track.arrival_t)
-        send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields, spawn_t=np.full(n, track.spawn_t), arrival_t=arrival))
+        fields = _av_values(track)
+        send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields))
         for name, series in (("speed", fields["v"]), ("accel", fields["a"]), ("solve_time_ms", fields["solve_time_s"] * 1e3)):
             send(f"{PLOTS}/{name}/{av_id}", ta, rr.Scalars.columns(scalars=series))
             out.append(Chunk.from_columns(f"{PLOTS}/{name}/{av_id}", [], rr.SeriesLines.columns(colors=[color], names=[f"AV {av_id}"])))
@@ -499,8 +504,8 @@ def _columns(batch: pa.RecordBatch) -> dict[str, np.ndarray]:
 
 def _table(parts: list[dict[str, np.ndarray]], first: str, columns: list[str] | None = None) -> pd.DataFrame:
     """One frame of the chunks' columns (each part already carrying ``first``, its entity's id),
-    column by column with numpy: one DataFrame per table, not one per chunk. Columns a part lacks
-    are left out, as ``pd.concat`` of per-chunk frames would fill them (none in our recordings)."""
+    column by column with numpy: one DataFrame per table, not one per chunk. Parts with different
+    columns (the decision events' ``accepted``) go through ``pd.concat``, which fills the gaps."""
     if not parts:
         return pd.DataFrame(columns=columns) if columns is not None else pd.DataFrame()
     names = list(dict.fromkeys(n for part in parts for n in part))

@@ -713,10 +713,9 @@ def scenarios_cmd(
 
     from rich.progress import Progress
 
-    from bmpc.analysis.scenarios import display, summary, write_tables
-    from bmpc.pedestrian.gap_model import load_model
+    from bmpc import api as bmpc_api
+    from bmpc.analysis.scenarios import display, summary
     from bmpc.scenario.spec import LIBRARY, load_library, runs
-    from bmpc.sim.scenarios import check_out_dir, run_library
 
     cfg = _config(config, set_, profile)
     controllers = _controllers(controller)
@@ -730,13 +729,19 @@ def scenarios_cmd(
         )
         return
     todo = runs(entries, only)
-    check_out_dir(out_dir)
-    gap_model = load_model(model)
     t0 = time.perf_counter()
     with Progress(console=out, transient=True) as progress:
         bar = progress.add_task("scenario runs", total=len(todo) * len(controllers))
-        run_library(cfg, gap_model, todo, controllers, out_dir, path.read_text(), seed, lambda *_: progress.advance(bar))
-    table = write_tables(out_dir)
+        table = bmpc_api.scenarios(
+            out_dir,
+            only=only,
+            config=cfg,
+            model=model,
+            controllers=controllers,
+            seed=seed,
+            library=path,
+            on_run=lambda *_: progress.advance(bar),
+        )
     columns = ["run", "controller", "strict", "from moving", "NCAP-style", "collision (impact m/s)", "min dist [m]", "close passes"]
     shown = display(table)[[*columns, "emergency brakes"]]
     print_table(f"Scenarios (every column: {out_dir}/scenarios.md)", list(shown.columns), shown.values.tolist())
