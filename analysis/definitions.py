@@ -39,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from bmpc.config import Config
+from bmpc.controllers import REGISTRY
 from bmpc.frame import Frame
 from bmpc.record import Recording
 from bmpc.vehicle import stepwise_distance
@@ -130,7 +131,7 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
         origin = zone_entry
         end_ped = _first(t[(t > zone_entry) & (lx > road.decision_zone_end)], float(t[-1]))
     t_start = origin
-    if meta["controller"] == "bmpc" and n_events:
+    if REGISTRY[meta["controller"]].predicts and n_events:
         pred = mine_ev.loc[(mine_ev["kind"] == "walk_predicted") & (mine_ev["av"] == av), "t"]
         if len(pred):
             t_start = min(t_start, float(pred.min()))

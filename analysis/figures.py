@@ -10,9 +10,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from bmpc.controllers import REGISTRY
 from bmpc.io import atomic_path
 
-STYLE = {"bmpc": ("B-MPC", "tab:blue", "o"), "baseline": ("baseline", "tab:orange", "s")}
+STYLE = {c.name: (c.label, c.colour, c.marker) for c in REGISTRY.values()}  # label, colour, marker
 
 
 def _scatter(ax, frame: pd.DataFrame, metric: str) -> None:

@@ -11,6 +11,7 @@ from bmpc.analysis.definitions import (
     short_gap_collision_verdict,
     slows_before_verdict,
 )
+from bmpc.controllers import CONTROLLERS
 
 METRICS = ("t_int", "t_des", "t_des_window", "d_ped", "v_m", "a_m", "j_m")
 UNITS = {"t_int": "s", "t_des": "s", "t_des_window": "s", "d_ped": "m", "v_m": "m/s", "a_m": "m/s^2", "j_m": "m/s^3"}
@@ -41,7 +42,6 @@ PAPER_III = {
     "crossings (accepted gaps)": (411, 405),
     "without crossing intent": (89, 95),
 }
-CONTROLLERS = ("bmpc", "baseline")
 N_BOOT = 2000
 
 

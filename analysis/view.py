@@ -29,6 +29,8 @@ import rerun.blueprint as rrb
 
 from bmpc.analysis.definitions import interactions
 from bmpc.config import Config, from_dict
+from bmpc.controllers import CONTROLLERS, REGISTRY, choose
+from bmpc.controllers import label as label_of
 from bmpc.errors import InputError
 from bmpc.record import APP_ID, PLOTS, TIMELINE, Recording, av_color, read, recording_path
 
@@ -68,11 +70,10 @@ def blueprint(cfg: Config | None = None, window: tuple[float, float] | None = No
     panel selects ``window`` (the interaction)."""
     cfg = cfg if cfg is not None else Config()
     if compare:
-        scenes = rrb.Vertical(_scene_view(cfg, "bmpc/world", "B-MPC"), _scene_view(cfg, "baseline/world", "baseline"))
+        scenes = rrb.Vertical(*(_scene_view(cfg, f"{c}/world", label_of(c)) for c in CONTROLLERS))
+        both = " and ".join(label_of(c) for c in CONTROLLERS)
         series = [
-            rrb.TimeSeriesView(
-                name=f"{label} (B-MPC and baseline)", origin="/", contents=[f"{c}/{PLOTS}/{what}/**" for c in ("bmpc", "baseline")]
-            )
+            rrb.TimeSeriesView(name=f"{label} ({both})", origin="/", contents=[f"{c}/{PLOTS}/{what}/**" for c in CONTROLLERS])
             for what, label in (("speed", "speed [m/s]"), ("accel", "acceleration [m/s^2]"))
         ]
     else:
@@ -92,7 +93,7 @@ def blueprint(cfg: Config | None = None, window: tuple[float, float] | None = No
     return rrb.Blueprint(layout, rrb.TimePanel(timeline=TIMELINE, state="collapsed", **panel), collapse_panels=True)
 
 
-COMPARE_STYLE = {"bmpc": ("B-MPC", 0.0), "baseline": ("baseline", 0.55)}  # series name prefix, blend toward white
+COMPARE_SHADE = 0.55  # each controller after the first: its series' colours blended this much more toward white
 
 
 def compare_recording(files: list[Path], out: Path) -> Path:
@@ -103,9 +104,9 @@ def compare_recording(files: list[Path], out: Path) -> Path:
     chunks = []
     for path in files:
         controller = Path(path).parent.name  # the run-folder layout: recordings/<controller>/ped-<index>.rrd
-        if controller not in COMPARE_STYLE:
-            raise InputError(f"{path}: not in a recordings/<bmpc|baseline>/ folder of a run")
-        label, shade = COMPARE_STYLE[controller]
+        if controller not in REGISTRY:
+            raise InputError(f"{path}: not in a recordings/<{'|'.join(CONTROLLERS)}>/ folder of a run")
+        label, shade = label_of(controller), min(1.0, COMPARE_SHADE * CONTROLLERS.index(controller))
         for ch in RrdReader(path).store().stream().to_chunks():
             entity = ch.entity_path.lstrip("/")
             if ch.is_static and entity.startswith(f"{PLOTS}/"):  # a series' colour and name: tell the controllers apart
@@ -124,9 +125,7 @@ def select(run_dir: Path, episode: int, controller: str, compare: bool = False) 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputError(f"{run_dir}: folder not found")
-    controllers = ("bmpc", "baseline") if controller == "both" or compare else (controller,)
-    if controller not in ("both", "bmpc", "baseline"):
-        raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc, baseline or both)")
+    controllers = CONTROLLERS if compare else choose(controller)
     files = [recording_path(run_dir, c, episode) for c in controllers]
     found = [f for f in files if f.exists()]
     if not found:

@@ -22,8 +22,8 @@ import pandas as pd
 from bmpc.analysis.frames import Run
 from bmpc.analysis.frames import load_run as _load_run
 from bmpc.config import Config
+from bmpc.controllers import CONTROLLERS
 from bmpc.pedestrian.gap_model import MODEL_FILE
-from bmpc.sim.episode import CONTROLLERS
 from bmpc.sim.runner import simulate as _simulate
 
 DEFAULT_MODEL = Path("data/models") / MODEL_FILE

@@ -55,6 +55,7 @@ import rerun as rr
 from rerun.chunk import Chunk, ChunkStore
 
 from bmpc.config import Config, to_dict
+from bmpc.controllers import CONTROLLERS, REGISTRY
 from bmpc.errors import InputError
 from bmpc.frame import Frame
 
@@ -95,9 +96,8 @@ def read_manifest(run_dir: Path) -> dict:
             raise InputError(f"{path}: field {key!r} must be {' or '.join(t.__name__ for t in types)}, got {value!r}"[:200])
     if data["seed"] < 0 or data["n"] < 0:
         raise InputError(f"{path}: fields 'seed' and 'n' must be >= 0")
-    unknown = [c for c in data["controllers"] if c not in ("bmpc", "baseline")]
-    if unknown or not data["controllers"]:
-        raise InputError(f"{path}: field 'controllers' must list bmpc and/or baseline, got {data['controllers']!r}")
+    if not data["controllers"] or any(c not in REGISTRY for c in data["controllers"]):
+        raise InputError(f"{path}: field 'controllers' must list some of {', '.join(CONTROLLERS)}, got {data['controllers']!r}")
     return data
 
 

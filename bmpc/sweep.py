@@ -29,6 +29,7 @@ from typing import Any
 import pandas as pd
 
 from bmpc.config import Config, ConfigError, config_hash, load_config, parse_override
+from bmpc.controllers import CONTROLLERS
 from bmpc.errors import InputError
 
 SWEEP_CSV, SWEEP_MD, SWEEP_PNG = "sweep.csv", "sweep.md", "sweep.png"
@@ -120,7 +121,7 @@ def run_sweep(
     out_dir = Path(out_dir)
     folders = [s.folder(out_dir, i) for i, s in enumerate(settings_)]
     for s, folder in zip(settings_, folders, strict=True):  # every check before anything is written
-        validate_run(s.config, model_path, folder, n, ("bmpc", "baseline"), workers, resume, seed=seed)
+        validate_run(s.config, model_path, folder, n, CONTROLLERS, workers, resume, seed=seed)
     rows = []
     with contextlib.nullcontext() if scheduler == SYNCHRONOUS else dask_client(workers, scheduler) as client:
         for i, (s, folder) in enumerate(zip(settings_, folders, strict=True)):
@@ -145,7 +146,7 @@ def run_sweep(
             for field in ("estimate", "lo", "hi", "verdict"):
                 row[f"{c['key']}_{field}"] = c[field]
         t3 = rep.table3
-        for c in ("bmpc", "baseline"):
+        for c in CONTROLLERS:
             row[f"collisions_{c}"] = int(t3.loc["collisions", c])
             row[f"fallbacks_{c}"] = int(t3.loc["fallbacks", c])
             row[f"av_overlaps_{c}"] = int(t3.loc["AV-AV overlaps", c])

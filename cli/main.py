@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from bmpc.config import Config, ConfigError, load_config, parse_override, profiles
+from bmpc.controllers import choose
 from bmpc.errors import InputError
 
 app = typer.Typer(
@@ -42,14 +43,6 @@ ProfileOpt = Annotated[
 
 def _config(config: Path | None, sets: list[str] | None, profile: str | None = None) -> Config:
     return load_config(config, dict(parse_override(s) for s in sets or []), profile)
-
-
-def _controllers(name: str) -> tuple[str, ...]:
-    """The controllers of ``--controller`` (bmpc, baseline or both)."""
-    choices = {"both": ("bmpc", "baseline"), "bmpc": ("bmpc",), "baseline": ("baseline",)}
-    if name not in choices:
-        raise InputError(f"--controller: unknown controller {name!r} (choose bmpc, baseline or both)")
-    return choices[name]
 
 
 def _json(obj: object) -> bytes:
@@ -457,7 +450,7 @@ def simulate_cmd(
     from bmpc.sim.runner import simulate, validate_run
 
     cfg = _config(config, set_, profile)
-    controllers = _controllers(controller)
+    controllers = choose(controller)
     run_dir = out_dir if out_dir is not None else Path("runs") / datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     k = workers if workers is not None else (os.cpu_count() or 1)
     validate_run(cfg, model, run_dir, n, controllers, k, resume, scheduler, seed)
@@ -718,7 +711,7 @@ def scenarios_cmd(
     from bmpc.scenario.spec import LIBRARY, load_library, runs
 
     cfg = _config(config, set_, profile)
-    controllers = _controllers(controller)
+    controllers = choose(controller)
     path = library if library is not None else LIBRARY
     entries = load_library(cfg, path)
     if list_only:
@@ -766,8 +759,7 @@ def compare_cmd(
     from bmpc.analysis.compare import write
     from bmpc.io import check_output
 
-    if controller not in ("bmpc", "baseline"):
-        raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc or baseline)")
+    choose(controller, allow_both=False)
     check_output("--out", [out_file, out_file.with_suffix(".csv")], runs)
     table = write(runs, out_file, controller, allow_mixed)
     print_table("side by side", list(table.columns), table.values.tolist())
@@ -814,8 +806,7 @@ def figure_cmd(
     from bmpc.analysis.fig7 import write
     from bmpc.analysis.view import select
 
-    if controller not in ("bmpc", "baseline"):
-        raise InputError(f"--controller: unknown controller {controller!r} (choose bmpc or baseline)")
+    choose(controller, allow_both=False)
     instants = None
     if times is not None:
         try:

@@ -30,6 +30,7 @@ def test_lower_layers_import_no_higher_one():
     upper = ("bmpc.pedestrian", "bmpc.control", "bmpc.traffic", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis")
     above = {
         "bmpc/config.py": ("bmpc.",),
+        "bmpc/controllers.py": (*upper, "bmpc.vehicle", "bmpc.frame"),
         "bmpc/frame.py": (*upper, "bmpc.vehicle"),
         "bmpc/vehicle.py": (*upper, "bmpc.frame"),
         "bmpc/pedestrian": ("bmpc.control", "bmpc.record", "bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),

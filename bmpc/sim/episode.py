@@ -7,9 +7,10 @@ import time
 
 from bmpc.config import Config
 from bmpc.control import BMPC
+from bmpc.controllers import CONTROLLERS
 from bmpc.pedestrian.gap_model import GapModel
 from bmpc.record import EpisodeLog
-from bmpc.sim.world import CONTROLLERS, Probe, Traffic, Walker, World
+from bmpc.sim.world import Probe, Traffic, Walker, World
 
 __all__ = ["CONTROLLERS", "Probe", "World", "run_episode"]
 

@@ -31,10 +31,10 @@ from importlib import metadata
 from pathlib import Path
 
 from bmpc.config import Config, config_hash, differences, from_dict, to_dict
+from bmpc.controllers import CONTROLLERS, check
 from bmpc.errors import InputError
 from bmpc.io import folder_lock, write_bytes_atomic
 from bmpc.record import MANIFEST, RECORDINGS, completeness, present, read_manifest, recording_path
-from bmpc.sim.episode import CONTROLLERS
 
 MAX_WORKERS = 256
 DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
@@ -283,9 +283,7 @@ def validate_run(
         raise InputError(f"--n must be at least 1, got {n}")
     if not 1 <= workers <= MAX_WORKERS:
         raise InputError(f"--workers must be between 1 and {MAX_WORKERS}, got {workers}")
-    bad = [c for c in controllers if c not in CONTROLLERS]
-    if bad:
-        raise InputError(f"--controller: unknown controller {bad[0]!r} (choose bmpc, baseline or both)")
+    check(controllers)
     load_model(model_path)  # a clear error for a missing or foreign model
     model_bytes = Path(model_path).read_bytes()
     check_run_dir(Path(run_dir), cfg, resume, seed, hashlib.sha256(model_bytes).hexdigest())

@@ -20,6 +20,7 @@ from pathlib import Path
 from bmpc import record
 from bmpc.config import Config, config_hash, to_dict
 from bmpc.control import BMPC
+from bmpc.controllers import REGISTRY, build
 from bmpc.errors import InputError
 from bmpc.io import staged_folder, write_bytes_atomic
 from bmpc.pedestrian.gap_model import GapModel
@@ -94,13 +95,16 @@ def check_out_dir(out_dir: Path) -> None:
 
 
 def _run_all(base, model, runs, controllers, out_dir: Path, library_text: str, seed: int, on_run) -> None:
-    compiled: dict[str, BMPC] = {}
+    compiled: dict[tuple[str, str], object] = {}  # a shared controller (B-MPC's compiled QP) per configuration
     for run in runs:
         cfg = run.scenario.config(base, run.speed_kmh)
         for c in controllers:
             ctrl = None
-            if c == "bmpc":
-                ctrl = compiled.setdefault(config_hash(cfg), BMPC(cfg))
+            if REGISTRY[c].shared:
+                key = (c, config_hash(cfg))
+                if key not in compiled:
+                    compiled[key] = build(c, cfg)
+                ctrl = compiled[key]
             cfg, log = run_one(base, model, run, c, seed, ctrl)
             path = record.recording_path(out_dir, c, run.index)
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -44,8 +44,9 @@ from typing import Protocol
 import numpy as np
 
 from bmpc.config import Config, config_hash
-from bmpc.control import BMPC, BaselineFSM, EgoState, Plan, emergency
+from bmpc.control import BMPC, EgoState, Plan, emergency
 from bmpc.control.types import Controller
+from bmpc.controllers import CONTROLLERS, REGISTRY, build
 from bmpc.frame import Frame
 from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
 from bmpc.pedestrian.gap_model import GapModel
@@ -55,7 +56,6 @@ from bmpc.seeding import pedestrian_streams, streams
 from bmpc.traffic import Spawn, TrafficStream
 from bmpc.vehicle import AV, arrived, overlaps_leader, swept_overlap
 
-CONTROLLERS = ("bmpc", "baseline")
 ORIGINS = (("near", 1), ("near", -1), ("far", 1), ("far", -1))
 
 
@@ -173,15 +173,18 @@ class World:
         walkers: list[Walker] | None = None,
         traffic: Traffic | None = None,
     ) -> None:
-        """``walkers``: the pedestrians (default: ``place_pedestrians``; scripted ones for scenarios);
+        """``controller``: a name of ``bmpc.controllers.REGISTRY``; ``bmpc``: a compiled B-MPC to
+        reuse (a shared controller: one instance plans for every AV; ignored for the others);
+        ``walkers``: the pedestrians (default: ``place_pedestrians``; scripted ones for scenarios);
         ``traffic``: the AVs (default: the episode's ``TrafficStream``)."""
-        if controller not in CONTROLLERS:
+        if controller not in REGISTRY:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         self.cfg, self.kind, self.probe = cfg, controller, probe
         rng = streams(seed, index)
         self.traffic = traffic if traffic is not None else TrafficStream(cfg, rng.traffic)
         self.walkers = walkers if walkers is not None else place_pedestrians(cfg, model, seed, index)
-        self._bmpc = (bmpc if bmpc is not None else BMPC(cfg)) if controller == "bmpc" else None
+        shared = REGISTRY[controller].shared  # one instance for every AV (B-MPC), or one per AV (the FSM)
+        self._shared = (bmpc if bmpc is not None else build(controller, cfg)) if shared else None
         self.avs: dict[int, AV] = {}  # spawn order = front-most first
         self.controllers: dict[int, Controller] = {}
         meta = {"seed": seed, "index": index, "controller": controller, "config_hash": config_hash(cfg), "pedestrians": len(self.walkers)}
@@ -198,7 +201,7 @@ class World:
         i = self._next_id
         self.avs[i] = AV(i, x, v)
         self.log.avs[i] = AVTrack(spawn_t=t)
-        self.controllers[i] = self._bmpc if self._bmpc is not None else BaselineFSM(self.cfg)
+        self.controllers[i] = self._shared if self._shared is not None else build(self.kind, self.cfg)
         self._next_id += 1
 
     @property
@@ -280,7 +283,7 @@ class World:
     def _walk_predictions(self, t: float, av_id: int, plan: Plan, obstacles: Obstacles) -> None:
         """The AV predicts a pedestrian's walk when a predicted crossing of theirs first enters its
         constraints (a crossing mode has an active window within its horizon). Only B-MPC predicts."""
-        if self.kind != "bmpc":
+        if not REGISTRY[self.kind].predicts:
             return
         for side, cross, ped in zip(plan.sides, obstacles.is_cross, obstacles.owner, strict=True):
             if side != "none" and cross and (av_id, ped) not in self._walk_predicted:
