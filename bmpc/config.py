@@ -472,6 +472,8 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 PROFILES_DIR = Path(__file__).parent / "profiles"
+TRAINING_SEED = 7  # the seed of the synthesized training sessions (synth-ped's default; train-ped's when it makes them)
+HELD_OUT_SEED = 1007  # eval-ped's held-out sessions: never the training seed's
 
 
 def profiles() -> list[str]:

@@ -1,5 +1,5 @@
-"""The ``bmpc`` command line: parse, validate, call the library, print (and, for now, the scoring,
-JSON and figures of a few commands, which belong in the library)."""
+"""The ``bmpc`` command line: parse flags, call the library (``bmpc.workflows``, ``bmpc.api``,
+``bmpc.sim``, ``bmpc.analysis``), print its results; no scoring or file writing of its own."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from bmpc.config import Config, ConfigError, load_config, parse_override, profiles
+from bmpc.config import HELD_OUT_SEED, TRAINING_SEED, Config, ConfigError, load_config, parse_override, profiles
 from bmpc.controllers import choose
 from bmpc.errors import InputError
 
@@ -26,6 +26,7 @@ out = Console()
 
 DEFAULT_DATA = Path("data/pedestrians")
 DEFAULT_MODELS = Path("data/models")
+SCORED = ("accuracy", "roc_auc", "brier", "log_loss")  # the gap model's scores, in the tables' order
 
 ConfigOpt = Annotated[
     Path | None, typer.Option("--config", help="TOML file with parameters that override the defaults (README: Configuration).")
@@ -45,13 +46,6 @@ def _config(config: Path | None, sets: list[str] | None, profile: str | None = N
     return load_config(config, dict(parse_override(s) for s in sets or []), profile)
 
 
-def _json(obj: object) -> bytes:
-    """Valid JSON (NaN and infinities as null)."""
-    from bmpc.io import json_bytes
-
-    return json_bytes(obj)
-
-
 def print_table(title: str, columns: list[str], rows: list[list[object]]) -> None:
     table = Table(title=title)
     for c in columns:
@@ -64,7 +58,7 @@ def print_table(title: str, columns: list[str], rows: list[list[object]]) -> Non
 @app.command("synth-ped")
 def synth_ped(
     sessions: Annotated[int | None, typer.Option(min=1, help="Crossing sessions [default: config sim.synth_sessions, 2000].")] = None,
-    seed: Annotated[int, typer.Option(min=0, help="Base seed; the same seed gives byte-identical files.")] = 7,
+    seed: Annotated[int, typer.Option(min=0, help="Base seed; the same seed gives byte-identical files.")] = TRAINING_SEED,
     out_dir: Annotated[Path, typer.Option("--out", help="Folder for trajectories.parquet and gap_decisions.parquet.")] = DEFAULT_DATA,
     config: ConfigOpt = None,
     set_: SetOpt = None,
@@ -80,7 +74,7 @@ def synth_ped(
 
 
 def _metrics_table(metrics: dict, title: str = "Gap acceptance, held-out") -> None:
-    keys = ["accuracy", "roc_auc", "brier", "log_loss"]
+    keys = list(SCORED)
     truth = metrics.get("behaviour") or metrics.get("ground_truth")
     rows = [["model", *[metrics["model"][k] for k in keys]]]
     for name in ("behaviour", "ground_truth"):
@@ -102,54 +96,17 @@ def _metrics_table(metrics: dict, title: str = "Gap acceptance, held-out") -> No
     )
 
 
-def _decisions(folder: Path) -> object:
-    """``gap_decisions.parquet`` of a dataset folder: the schema's columns, ``group`` and ``p_true`` if present."""
-    import pyarrow.parquet as pq
-
-    from bmpc.io import read_parquet
-    from bmpc.pedestrian.features import FEATURES
-    from bmpc.pedestrian.synth import DECISION_FILE
-
-    path = folder / DECISION_FILE
-    try:
-        names = pq.read_schema(path).names
-    except (OSError, ValueError):  # missing or unreadable: read_parquet says which, in one line
-        names = []
-    optional = [c for c in ("group", "p_true", "p_features") if c in names]
-    finite = [*FEATURES, *(c for c in ("p_true", "p_features") if c in optional)]
-    return read_parquet(path, ["session", *FEATURES, "accepted", *optional], finite=finite)
-
-
-def _eval_gap_model(cfg: Config, gap_model, folder: Path, out_file: Path) -> None:
-    """``eval-ped --data``: the model, bmpc's synthetic ground-truth behaviour (``p_accept_true`` on
-    the same features) and the dataset's own ``p_true`` (if any), scored on every decision."""
-    from bmpc.analysis.figures import fig_acceptance
-    from bmpc.io import write_bytes_atomic
-    from bmpc.pedestrian.behaviour import p_accept_true
-    from bmpc.pedestrian.features import FEATURES
-    from bmpc.pedestrian.gap_model import acceptance_bins, score
-
-    df = _decisions(folder)
-    X, y = df[list(FEATURES)].to_numpy(dtype=float), df["accepted"].to_numpy(dtype=bool)
-    if len(set(y.tolist())) < 2:
-        raise InputError(f"{folder}: 'accepted' must contain both accepted and rejected gaps")
-    p_model, p_synth = gap_model.p_accept(X), p_accept_true(cfg, X)
-    scores = {"model": score(y, p_model), "synthetic_behaviour": score(y, p_synth)}
-    for name in ("p_features", "p_true"):
-        if name in df.columns:
-            scores[name] = score(y, df[name].to_numpy(dtype=float))
-    keys = ["accuracy", "roc_auc", "brier", "log_loss"]
+def _gap_eval(result: dict) -> None:
+    """``eval-ped --data``'s scores and files, printed."""
+    scores = result["scores"]
     print_table(
-        f"Gap acceptance on {folder} ({len(df)} decisions)", ["", *keys], [[name, *[s[k] for k in keys]] for name, s in scores.items()]
+        f"Gap acceptance on {result['data']} ({result['n']} decisions)",
+        ["", *SCORED],
+        [[name, *[sc[k] for k in SCORED]] for name, sc in scores.items()],
     )
-    if "p_true" not in df.columns:
+    if not result["has_truth"]:
         out.print("no ground truth in this dataset (no p_true): the model and bmpc's synthetic behaviour are scored on the decisions")
-    bins = acceptance_bins(df, p_model, others={"synthetic": p_synth})
-    figure = out_file.with_suffix(".png")
-    fig_acceptance(bins, figure, f"Acceptance vs gap, all decisions of {folder}")
-    result = {"data": str(folder), "n": len(df), "scores": scores, "acceptance": bins}
-    write_bytes_atomic(out_file, _json(result))
-    out.print(f"wrote {out_file} and {figure}")
+    out.print(f"wrote {' and '.join(str(f) for f in result['files'])}")
 
 
 @app.command("import-ped")
@@ -185,11 +142,12 @@ def fit_behaviour_cmd(
     standard errors and write a TOML fragment that --config of synth-ped, simulate, scenarios and
     sweep accepts."""
     from bmpc.io import check_output, write_bytes_atomic
+    from bmpc.pedestrian.datasets import read_decisions
     from bmpc.pedestrian.fit import NAMES, fit_behaviour
     from bmpc.pedestrian.synth import DECISION_FILE
 
     cfg = _config(config, set_, profile)
-    df = _decisions(data)
+    df = read_decisions(data)
     target = out_file if out_file is not None else data / "behaviour.toml"
     check_output("--out", [target], [data / DECISION_FILE])
     with out.status("fitting (maximum likelihood, Gauss-Hermite over the per-person offsets)..."):
@@ -212,14 +170,13 @@ def study_check(
 ) -> None:
     """A decisions dataset beside the VR study's figures: acceptance per gap bin and each feature's
     quantiles (5/25/50/75/95 %) per outcome; writes DATA/study_check.md."""
-    from bmpc.analysis.tables import to_markdown
-    from bmpc.io import write_bytes_atomic
-    from bmpc.pedestrian.study import BIN_TOLERANCE, MEDIAN_TOLERANCE, MIN_BIN, gap_table, quantile_table
+    from bmpc.pedestrian.study import BIN_TOLERANCE, MEDIAN_TOLERANCE, MIN_BIN
+    from bmpc.workflows import study_check as check
 
-    df = _decisions(data)
-    gaps, quant = gap_table(df), quantile_table(df)
+    gaps, quant, path = check(data)
+    df_n = int(gaps.offered.sum())
     print_table(
-        f"Acceptance per gap bin: {data} ({len(df)} decisions) beside the VR study (2,645)",
+        f"Acceptance per gap bin: {data} ({df_n} decisions) beside the VR study (2,645)",
         ["gap", "study", "study share", "dataset", "share", "difference", f"within {100 * BIN_TOLERANCE:.0f} pts"],
         [
             [r.gap, r.study_offered, r.study_share, r.offered, r.share, r.difference, "-" if r.within is None else str(r.within)]
@@ -236,9 +193,7 @@ def study_check(
         f"{int(judged.within.sum())} of {len(judged)} gap bins with >= {MIN_BIN} study decisions within {100 * BIN_TOLERANCE:.0f} points; "
         f"{int(quant.within.sum())} of {len(quant)} medians within {100 * MEDIAN_TOLERANCE:.0f} %"
     )
-    md = "\n\n".join([f"# {data} beside the VR study", to_markdown(gaps, index=False), to_markdown(quant, index=False)])
-    write_bytes_atomic(data / "study_check.md", (md + "\n").encode())
-    out.print(f"wrote {data / 'study_check.md'}")
+    out.print(f"wrote {path}")
 
 
 @app.command("train-ped")
@@ -253,31 +208,21 @@ def train_ped(
     profile: ProfileOpt = None,
 ) -> None:
     """Train the gap-acceptance SVM with Platt scaling (grouped CV) and write the model, metrics and acceptance.png."""
-    from bmpc.analysis.figures import fig_acceptance
-    from bmpc.io import write_bytes_atomic
-    from bmpc.pedestrian.gap_model import ACCEPTANCE_FILE, METRICS_FILE, MODEL_FILE, save_model, train
-    from bmpc.pedestrian.synth import DECISION_FILE, write_dataset
+    from bmpc.workflows import train_gap_model, training_data
 
     cfg = _config(config, set_, profile)
-    folder = data if data is not None else DEFAULT_DATA
-    if data is None and not (folder / DECISION_FILE).exists():
-        out.print(f"no dataset in {folder}; synthesizing the default one first")
-        write_dataset(cfg, folder, cfg.sim.synth_sessions, 7, progress=True)
-    df = _decisions(folder)
+    df, folder = training_data(cfg, data, DEFAULT_DATA, lambda f: out.print(f"no dataset in {f}; synthesizing the default one first"))
     with out.status("training (grid search, grouped 5-fold CV)..."):
-        model, metrics = train(df, seed=seed)
-    save_model(model, out_dir / MODEL_FILE)
-    write_bytes_atomic(out_dir / METRICS_FILE, _json(metrics))
-    fig_acceptance(metrics["acceptance"], out_dir / ACCEPTANCE_FILE, f"Acceptance vs gap, held-out decisions of {folder}")
+        _, metrics, files = train_gap_model(df, out_dir, seed, folder)
     _metrics_table(metrics)
-    out.print(f"wrote {out_dir / MODEL_FILE}, {out_dir / METRICS_FILE} and {out_dir / ACCEPTANCE_FILE}")
+    out.print(f"wrote {files[0]}, {files[1]} and {files[2]}")
 
 
 @app.command("eval-ped")
 def eval_ped(
     model: Annotated[Path, typer.Option(help="Gap-acceptance model file.")] = DEFAULT_MODELS / "gap_acceptance.skops",
     sessions: Annotated[int, typer.Option(min=1, help="Held-out sessions to synthesize and predict.")] = 200,
-    seed: Annotated[int, typer.Option(min=0, help="Seed of the held-out sessions (training uses 7).")] = 1007,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the held-out sessions (training uses 7).")] = HELD_OUT_SEED,
     data: Annotated[
         Path | None,
         typer.Option(help="Evaluate the gap model on this dataset's gap_decisions.parquet instead (e.g. data/vr from import-ped)."),
@@ -293,32 +238,30 @@ def eval_ped(
     with --data, score the gap model (and bmpc's synthetic behaviour) on any decisions dataset."""
     import numpy as np
 
-    from bmpc.io import check_output, write_bytes_atomic
-    from bmpc.pedestrian.evaluate import evaluate_sessions, summarize
+    from bmpc.io import check_output
     from bmpc.pedestrian.gap_model import load_model
-    from bmpc.pedestrian.synth import DECISION_FILE, synthesize
+    from bmpc.pedestrian.synth import DECISION_FILE
+    from bmpc.workflows import evaluate_gap_model, evaluate_predictor
 
     cfg = _config(config, set_, profile)
     if out_file is not None:
         check_output("--out", [out_file], [model] + ([data / DECISION_FILE] if data is not None else []))
     gap_model = load_model(model)
     if data is not None:
-        _eval_gap_model(cfg, gap_model, data, out_file or DEFAULT_MODELS / "gap_eval.json")
+        _gap_eval(evaluate_gap_model(cfg, gap_model, data, out_file or DEFAULT_MODELS / "gap_eval.json"))
         return
-    out_file = out_file or DEFAULT_MODELS / "predictor_eval.json"
-    traj, _ = synthesize(cfg, sessions, seed, conditions="table2")  # where the predictor is used
     with out.status(f"predicting {sessions} held-out sessions..."):
-        per, times = evaluate_sessions(cfg, gap_model, traj.to_pandas(), np.random.default_rng(seed))
-    table = summarize(per)
+        ev = evaluate_predictor(cfg, gap_model, sessions, seed, out_file or DEFAULT_MODELS / "predictor_eval.json")
+    table = ev.table
     cols = [c for c in table.columns if c != "horizon_s"]
     print_table(
         f"Predictor vs constant velocity, {sessions} held-out sessions (k = {cfg.predictor.k_sigma})",
         ["quantity", *[f"{h:g} s" for h in table["horizon_s"]]],
         [[c, *table[c].tolist()] for c in cols],
     )
-    ms = np.asarray(times) * 1e3
+    ms = ev.call_ms
     out.print(f"predict call: median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms over {len(ms)} calls")
-    write_bytes_atomic(out_file, _json({"horizons": table.to_dict(orient="records")}))
+    out.print(f"wrote {ev.file}")
 
 
 @app.command("import-tracks")
@@ -342,21 +285,6 @@ def import_tracks_cmd(
     )
 
 
-def _tracks(tracks: Path | None, sessions: Path | None) -> tuple[object, Path]:
-    """The tracks of --tracks (imported) or --sessions (synthesized), and the folder they came from."""
-    from bmpc.io import read_parquet
-    from bmpc.pedestrian.synth import TRAJECTORY_FILE
-    from bmpc.pedestrian.track_eval import session_tracks
-    from bmpc.pedestrian.tracks import load_tracks
-
-    if (tracks is None) == (sessions is None):
-        raise InputError("give one of --tracks DIR (imported tracks) or --sessions DIR (synthesized sessions)")
-    if tracks is not None:
-        return load_tracks(tracks), tracks
-    assert sessions is not None
-    return session_tracks(read_parquet(sessions / TRAJECTORY_FILE, ("session", "t", "x", "y", "state"), finite=("t", "x", "y"))), sessions
-
-
 @app.command("eval-predictor")
 def eval_predictor(
     tracks: Annotated[Path | None, typer.Option(help="Folder with tracks.parquet (bmpc import-tracks).")] = None,
@@ -370,19 +298,15 @@ def eval_predictor(
     """The predictor's motion model on tracks: ADE/FDE beside the last-displacement baseline, and
     per growth model the rectangles' coverage at 1, 2, 3 and 4.8 s, area and NLL; per scene and
     the mean over scenes. Writes DIR/predictor_eval.{csv,md}."""
-    from bmpc.analysis.tables import to_markdown
-    from bmpc.io import write_bytes_atomic
-    from bmpc.pedestrian.track_eval import display, summarize, windows
+    from bmpc.workflows import evaluate_predictor_on_tracks
+    from bmpc.workflows import tracks as read_tracks
 
     cfg = _config(config, set_, profile)
-    df, folder = _tracks(tracks, sessions)
+    df, folder = read_tracks(tracks, sessions)
     with out.status("filtering windows..."):
-        table = summarize(cfg, windows(cfg, df, obs, horizon))
-    shown = display(table)
+        shown, files = evaluate_predictor_on_tracks(cfg, df, folder, obs, horizon)
     print_table(f"The predictor on {folder} ({obs:g} s observed, {horizon:g} s predicted)", list(shown.columns), shown.to_numpy().tolist())
-    write_bytes_atomic(folder / "predictor_eval.csv", table.to_csv(index=False).encode())
-    write_bytes_atomic(folder / "predictor_eval.md", (to_markdown(shown, index=False) + "\n").encode())
-    out.print(f"wrote {folder / 'predictor_eval.csv'} and {folder / 'predictor_eval.md'}")
+    out.print(f"wrote {files[0]} and {files[1]}")
 
 
 @app.command("fit-predictor")
@@ -398,25 +322,21 @@ def fit_predictor(
     """Calibrate the 'drift' growth (velocity SDs along and across the walking direction) to reach
     --coverage at 1, 2, 3 and 4.8 s with the smallest rectangles: leave-one-scene-out (printed), then
     on every scene (written as a TOML fragment that --config accepts)."""
-    from bmpc.analysis.tables import to_markdown
-    from bmpc.io import check_output, write_bytes_atomic
-    from bmpc.pedestrian.track_eval import fit_growth, fragment, leave_one_scene_out, windows
+    from bmpc.io import check_output
     from bmpc.pedestrian.tracks import TRACK_FILE
+    from bmpc.workflows import fit_predictor as fit
+    from bmpc.workflows import tracks as read_tracks
 
     cfg = _config(config, set_)
-    df, folder = _tracks(tracks, None)
+    df, folder = read_tracks(tracks, None)
     target = out_file if out_file is not None else folder / "predictor.toml"
     check_output("--out", [target], [folder / TRACK_FILE])
     with out.status("filtering windows and fitting..."):
-        w = windows(cfg, df, obs, horizon)
-        loso = leave_one_scene_out(cfg, w, coverage)
-        along, across = fit_growth(cfg, w, coverage)
+        loso, along, across, files = fit(cfg, df, folder, coverage, obs, horizon, target)
     print_table(
         f"Leave-one-scene-out on {folder}: fitted on the others, coverage on this scene", list(loso.columns), loso.to_numpy().tolist()
     )
-    write_bytes_atomic(target, fragment(along, across, coverage).encode())
-    write_bytes_atomic(folder / "fit_predictor.md", (to_markdown(loso, index=False) + "\n").encode())
-    out.print(f"on every scene: speed_sd_along {along:g} m/s, drift_sd {across:g} m/s; wrote {target} and {folder / 'fit_predictor.md'}")
+    out.print(f"on every scene: speed_sd_along {along:g} m/s, drift_sd {across:g} m/s; wrote {files[0]} and {files[1]}")
 
 
 @app.command("simulate")
@@ -588,8 +508,8 @@ def bench_cmd(
 ) -> None:
     """Time the predictor, B-MPC (side-fixed, mixed-integer), the baseline and the Clarabel floor per control step."""
     from bmpc.bench import CLASSES, run_bench
-    from bmpc.io import write_bytes_atomic
     from bmpc.pedestrian.gap_model import load_model
+    from bmpc.workflows import write_json
 
     cfg = _config(config, set_, profile)
     ks = _pedestrian_counts(pedestrians) if pedestrians is not None else None
@@ -616,8 +536,7 @@ def bench_cmd(
             out.print(f"  n/a    {name}: no such steps in this scenario set")
         else:
             out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {t['value']:.3g}")
-    write_bytes_atomic(out_file, _json(result))
-    out.print(f"wrote {out_file}")
+    out.print(f"wrote {write_json(result, out_file)}")
 
 
 def _pedestrian_counts(text: str) -> tuple[int, ...]:
@@ -632,7 +551,7 @@ def _pedestrian_counts(text: str) -> tuple[int, ...]:
 
 def _bench_crowd(cfg: Config, gap_model, ks: tuple[int, ...], n: int, out_file: Path) -> None:
     from bmpc.bench import run_crowd_bench
-    from bmpc.io import write_bytes_atomic
+    from bmpc.workflows import write_json
 
     with out.status("benchmarking...") as status:
         result = run_crowd_bench(cfg, gap_model, ks, n=n, progress=lambda what, i, k: status.update(f"{what} {i}/{k}"))
@@ -642,8 +561,7 @@ def _bench_crowd(cfg: Config, gap_model, ks: tuple[int, ...], n: int, out_file: 
     print_table(f"B-MPC per control step (ms), {result['scenario']['source']}", columns, rows)
     for name, t in result["targets"].items():
         out.print(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {t['value']:.3g}")
-    write_bytes_atomic(out_file, _json(result))
-    out.print(f"wrote {out_file}")
+    out.print(f"wrote {write_json(result, out_file)}")
 
 
 @app.command("report")

@@ -39,6 +39,7 @@ def test_lower_layers_import_no_higher_one():
         "bmpc/record.py": ("bmpc.sim", "bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "bmpc/sim": ("bmpc.cli", "bmpc.analysis", "bmpc.sweep", "bmpc.bench"),
         "analysis": ("bmpc.sim", "bmpc.cli", "bmpc.sweep", "bmpc.bench"),
+        "bmpc/workflows.py": ("bmpc.cli",),
     }
     allowed_in_config = {"bmpc.errors"}
     for where, banned in above.items():

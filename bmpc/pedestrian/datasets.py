@@ -46,9 +46,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bmpc.errors import InputError
-from bmpc.io import atomic_path
+from bmpc.io import atomic_path, read_parquet
 from bmpc.pedestrian.features import FEATURES
 from bmpc.pedestrian.study import along_road
+from bmpc.pedestrian.synth import DECISION_FILE
 
 SOURCE_FILE = "source.json"
 VR_SHEET = "FullData"
@@ -201,3 +202,17 @@ def import_dataset(path: Path, fmt: str, out_dir: Path, decision_file: str) -> t
     except OSError as exc:
         raise InputError(f"--out {out_dir}: cannot write ({exc.strerror})") from None
     return frame[columns], source
+
+
+def read_decisions(folder: Path) -> pd.DataFrame:
+    """``gap_decisions.parquet`` of a dataset folder (synthesized or imported): ``session``, the five
+    Table I features and ``accepted``, with ``group``, ``p_true`` and ``p_features`` where present;
+    a missing file, column or a non-finite value is an :class:`~bmpc.errors.InputError` naming it."""
+    path = Path(folder) / DECISION_FILE
+    try:
+        names = pq.read_schema(path).names
+    except (OSError, ValueError):  # missing or unreadable: read_parquet says which, in one line
+        names = []
+    optional = [c for c in ("group", "p_true", "p_features") if c in names]
+    finite = [*FEATURES, *(c for c in ("p_true", "p_features") if c in optional)]
+    return read_parquet(path, ["session", *FEATURES, "accepted", *optional], finite=finite)
