@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed-stamp
 RUN_DIR ?= runs/default
 N       ?= 500
 
-.PHONY: setup test test-slow test-long run lint check-install clean
+.PHONY: setup test test-slow test-long run lint docs check-install clean
 
 # constraints.txt: the exact versions the README's figures were made with (pip freeze of that .venv).
 $(STAMP): pyproject.toml constraints.txt
@@ -38,8 +38,12 @@ run: $(STAMP)
 	$(BIN)/bmpc simulate --n $(N) --out $(RUN_DIR) --resume
 	$(BIN)/bmpc report $(RUN_DIR)
 
+# The documentation site (docs/ and the docstrings) into site/; --strict: any warning fails the build.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+
 check-install: $(STAMP)
 	bash .ci/check-install
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build site *.egg-info

@@ -13,11 +13,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from bmpc.analysis.definitions import SLOW_ACCEL, interactions
@@ -31,7 +28,7 @@ COLORS = ("tab:purple", "tab:green", "tab:red", "tab:brown", "tab:olive", "tab:c
 
 @dataclass
 class Fig7:
-    figure: plt.Figure
+    figure: Figure
     times: list[float]
     av: int
     ped: int
@@ -73,7 +70,8 @@ def draw(path: Path, times: list[float] | None = None) -> Fig7:
     if bad:
         raise InputError(f"--times {bad[0]:g}: outside the episode (0 to {end:g} s)")
     geo = read_geometry(path)
-    fig, ax = plt.subplots(figsize=(11, 4.2))
+    fig = Figure(figsize=(11, 4.2))
+    ax = fig.subplots()
     road, veh = cfg.road, cfg.vehicle
     ax.add_patch(
         Rectangle((cfg.view.x_min, road.near_curb_y), cfg.view.x_max - cfg.view.x_min, road.far_curb_y - road.near_curb_y, color="0.85")

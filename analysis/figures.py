@@ -4,11 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import pandas as pd
+from matplotlib.figure import Figure
 
 from bmpc.controllers import REGISTRY
 from bmpc.io import atomic_path
@@ -31,11 +28,11 @@ def _scatter(ax, frame: pd.DataFrame, metric: str) -> None:
 def _save(fig, path: Path) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-    plt.close(fig)
 
 
 def fig8(frame: pd.DataFrame, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.subplots()
     _scatter(ax, frame, "d_ped")
     ax.set_ylabel("minimum distance to the pedestrian d_ped [m]")
     ax.set_title("Fig. 8: minimum distance vs accepted gap (crossing pedestrians)")
@@ -44,7 +41,8 @@ def fig8(frame: pd.DataFrame, path: Path) -> None:
 
 
 def fig9(frame: pd.DataFrame, path: Path) -> None:
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    fig = Figure(figsize=(11, 7.5))
+    axes = fig.subplots(2, 2)
     for ax, (metric, label) in zip(
         axes.ravel(),
         [
@@ -67,7 +65,8 @@ def fig_gaps(decisions: pd.DataFrame, path: Path, t_min: float | None = None) ->
     """Histograms of the gaps offered to deciding pedestrians and of those accepted, per controller."""
     import numpy as np
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    fig = Figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2, sharey=True)
     bins = np.arange(0.0, 20.5, 0.5)
     for ax, (c, (label, color, _)) in zip(axes, STYLE.items(), strict=True):
         d = decisions[decisions["controller"] == c]
@@ -94,7 +93,8 @@ def sweep_figure(table: pd.DataFrame, claim_names: pd.DataFrame, path: Path) -> 
     keys = list(claim_names["key"])
     ncols = 3
     nrows = int(np.ceil(len(keys) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5 * ncols, 3.6 * nrows), squeeze=False)
+    fig = Figure(figsize=(5 * ncols, 3.6 * nrows))
+    axes = fig.subplots(nrows, ncols, squeeze=False)
     xs = np.arange(len(table))
     for ax, key, name in zip(axes.ravel(), keys, claim_names["claim"], strict=False):
         est = table[f"{key}_estimate"].to_numpy(dtype=float)
@@ -123,7 +123,8 @@ def fig_acceptance(bins: list[dict], path: Path, title: str) -> None:
 
     frame = pd.DataFrame(bins)
     mid = (frame["gap_lo"] + frame["gap_hi"]) / 2
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.subplots()
     err = np.vstack([frame["share"] - frame["share_lo"], frame["share_hi"] - frame["share"]])
     ax.errorbar(mid, frame["share"], yerr=err, fmt="o", color="k", capsize=3, label="observed share accepted [95 % CI]")
     ax.plot(mid, frame["model_mean"], "s-", color="tab:blue", label="model: mean predicted")

@@ -29,7 +29,7 @@ DEFAULT_MODELS = Path("data/models")
 SCORED = ("accuracy", "roc_auc", "brier", "log_loss")  # the gap model's scores, in the tables' order
 
 ConfigOpt = Annotated[
-    Path | None, typer.Option("--config", help="TOML file with parameters that override the defaults (README: Configuration).")
+    Path | None, typer.Option("--config", help="TOML file with parameters that override the defaults (docs/configuration.md).")
 ]
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="Override one parameter, e.g. --set mpc.w_speed=0.02 (repeatable).")]
 ProfileOpt = Annotated[
@@ -37,7 +37,7 @@ ProfileOpt = Annotated[
     typer.Option(
         "--profile",
         help=f"A packaged profile of settings, applied before --config and --set (known: {', '.join(profiles())}; "
-        "careful = every safety option beyond the paper on; README: the careful profile).",
+        "careful = every safety option beyond the paper on; docs/careful.md).",
     ),
 ]
 

@@ -1,5 +1,5 @@
 """Gap-decision datasets from outside bmpc: a small registry of importers into the schema of
-``gap_decisions.parquet`` (README, "File formats").
+``gap_decisions.parquet`` (docs/formats.md).
 
 The schema: one row per gap offered to a deciding pedestrian; ``session`` (int, one crossing:
 the gaps up to and including the one accepted), ``group`` (the unit that cross-validation keeps

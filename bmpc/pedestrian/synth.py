@@ -16,7 +16,7 @@ sessions the traffic never yields. Sampled at 1/dt = 10 Hz. The conditions are `
 - ``"table2"``: the simulation's (Table II's stream, the sidewalk of "The world",
   ``sim.time_cap``), which ``eval-ped`` uses to judge the predictor where it is used.
 
-Two parquet files come out (schemas in the README): ``trajectories.parquet`` (one row per step)
+Two parquet files come out (schemas in docs/formats.md): ``trajectories.parquet`` (one row per step)
 and ``gap_decisions.parquet`` (one row per decision).
 """
 
