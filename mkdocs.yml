@@ -25,6 +25,7 @@ nav:
       - Scenarios: scenarios.md
       - The careful profile: careful.md
       - The predictor on real tracks: tracks.md
+      - Exchange with CommonRoad: commonroad.md
       - Speed: speed.md
   - Layout: layout.md
   - Changes: changelog.md

@@ -23,6 +23,7 @@ from bmpc.analysis.frames import Run
 from bmpc.analysis.frames import load_run as _load_run
 from bmpc.config import Config
 from bmpc.controllers import CONTROLLERS
+from bmpc.errors import InputError
 from bmpc.pedestrian.gap_model import MODEL_FILE
 from bmpc.sim.runner import simulate as _simulate
 
@@ -108,6 +109,7 @@ def scenarios(
     controllers: tuple[str, ...] = CONTROLLERS,
     seed: int = 0,
     library: str | Path | None = None,
+    commonroad: str | Path | None = None,
     on_run: Callable | None = None,
 ) -> pd.DataFrame:
     """Run the scenario library (as ``bmpc scenarios``) into ``out`` and return its table.
@@ -128,6 +130,9 @@ def scenarios(
         The measurement noise's seed.
     library : str or Path, optional
         A scenario library TOML (default: the packaged one).
+    commonroad : str or Path, optional
+        Run this CommonRoad scenario instead (pedestrians crossing a straight road; needs the
+        ``commonroad`` extra): ``bmpc.commonroad.to_library`` makes it a one-entry library.
     on_run : callable, optional
         Called with (run, controller, log) after each run (a progress bar).
 
@@ -138,12 +143,33 @@ def scenarios(
     """
     from bmpc.analysis.scenarios import write_tables
     from bmpc.pedestrian.gap_model import load_model
-    from bmpc.scenario.spec import LIBRARY, load_library, runs
+    from bmpc.scenario.spec import runs
     from bmpc.sim.scenarios import check_out_dir, run_library
 
     cfg = config if config is not None else Config()
-    path = Path(library) if library is not None else LIBRARY
-    todo = runs(load_library(cfg, path), list(only) if only is not None else None)
+    entries, text = library_entries(cfg, library, commonroad)
+    todo = runs(entries, list(only) if only is not None else None)
     check_out_dir(Path(out))
-    run_library(cfg, load_model(Path(model)), todo, tuple(controllers), Path(out), path.read_text(), seed, on_run)
+    run_library(cfg, load_model(Path(model)), todo, tuple(controllers), Path(out), text, seed, on_run)
     return write_tables(Path(out))
+
+
+def library_entries(cfg: Config, library: str | Path | None = None, commonroad: str | Path | None = None) -> tuple[list, str]:
+    """The scenarios of a library TOML (default: the packaged one) or of a CommonRoad file, and the
+    library's text (which the scenario folder keeps)."""
+    import tempfile
+
+    from bmpc.scenario.spec import LIBRARY, load_library
+
+    if commonroad is None:
+        path = Path(library) if library is not None else LIBRARY
+        return load_library(cfg, path), path.read_text()
+    if library is not None:
+        raise InputError("give one of --library and --commonroad")
+    from bmpc.commonroad import to_library
+
+    text = to_library(cfg, Path(commonroad))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "library.toml"
+        path.write_text(text)
+        return load_library(cfg, path), text

@@ -615,23 +615,40 @@ def scenarios_cmd(
     out_dir: Annotated[Path, typer.Option("--out", help="Folder for the recordings and scenarios.{csv,md}.")] = Path("runs/scenarios"),
     model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
     list_only: Annotated[bool, typer.Option("--list", help="List the library's scenarios and exit.")] = False,
+    commonroad: Annotated[
+        Path | None,
+        typer.Option(
+            help="Run this CommonRoad scenario (pedestrians crossing a straight road) instead of the library; needs the commonroad extra."
+        ),
+    ] = None,
+    criticality: Annotated[
+        bool,
+        typer.Option(
+            "--criticality",
+            help="Also CommonRoad-CriMe's TTC, TTCE, DCE and PET beside ours -> DIR/criticality.{csv,md} (commonroad extra).",
+        ),
+    ] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
     profile: ProfileOpt = None,
 ) -> None:
-    """Run the scenario library (Euro NCAP-like and behaviour cases) against each controller; print the table."""
+    """Run the scenario library (Euro NCAP-like and behaviour cases), or a CommonRoad scenario, against each controller; print the table."""
     import time
 
     from rich.progress import Progress
 
     from bmpc import api as bmpc_api
     from bmpc.analysis.scenarios import display, summary
-    from bmpc.scenario.spec import LIBRARY, load_library, runs
+    from bmpc.scenario.spec import LIBRARY, runs
 
     cfg = _config(config, set_, profile)
     controllers = choose(controller)
-    path = library if library is not None else LIBRARY
-    entries = load_library(cfg, path)
+    if criticality:
+        from bmpc.commonroad import require
+
+        require()  # before the runs, not after them
+    path = commonroad if commonroad is not None else library if library is not None else LIBRARY
+    entries, _ = bmpc_api.library_entries(cfg, library, commonroad)
     if list_only:
         print_table(
             str(path),
@@ -650,7 +667,8 @@ def scenarios_cmd(
             model=model,
             controllers=controllers,
             seed=seed,
-            library=path,
+            library=library,
+            commonroad=commonroad,
             on_run=lambda *_: progress.advance(bar),
         )
     columns = ["run", "controller", "strict", "from moving", "NCAP-style", "collision (impact m/s)", "min dist [m]", "close passes"]
@@ -660,6 +678,57 @@ def scenarios_cmd(
     print_table("Summary", ["controller", *s.columns], [[i, *r] for i, r in zip(s.index, s.values.tolist(), strict=True)])
     n_rec = len(todo) * len(controllers)
     out.print(f"wrote {out_dir}/scenarios.csv, scenarios.md and {n_rec} recordings in {time.perf_counter() - t0:.1f} s")
+    if criticality:
+        from bmpc.commonroad import write_criticality
+
+        with out.status("CommonRoad-CriMe on every run..."):
+            crit = write_criticality(out_dir)
+        print_table(
+            "Criticality: ours beside CommonRoad-CriMe (docs/commonroad.md: why they differ)", list(crit.columns), crit.values.tolist()
+        )
+        out.print(f"wrote {out_dir}/criticality.csv and criticality.md")
+
+
+export_app = typer.Typer(help="Write a recorded episode out in another format.", no_args_is_help=True, rich_markup_mode=None)
+app.add_typer(export_app, name="export")
+
+
+@export_app.command("commonroad")
+def export_commonroad(
+    source: Annotated[Path, typer.Argument(help="A run folder (bmpc simulate) or a folder of bmpc scenarios.")],
+    out_file: Annotated[Path, typer.Option("--out", help="The CommonRoad scenario file (.xml).")],
+    episode: Annotated[int | None, typer.Option(min=0, help="Episode (pedestrian) index, in a run folder.")] = None,
+    scenario: Annotated[str | None, typer.Option(help="In a folder of bmpc scenarios: this run (NAME@SPEED, or NAME).")] = None,
+    controller: Annotated[str, typer.Option(help="bmpc or baseline.")] = "bmpc",
+    png: Annotated[Path | None, typer.Option(help="Also draw the scenario with commonroad-io's renderer into this PNG.")] = None,
+) -> None:
+    """One recorded episode as a CommonRoad scenario: the road's lanelets and the crosswalk, every AV
+    and pedestrian as a dynamic obstacle with its recorded trajectory, the AV under test as the
+    planning problem (needs the commonroad extra: pip install 'bmpc[commonroad]')."""
+    from bmpc.commonroad import export, render, require
+    from bmpc.io import check_output
+    from bmpc.record import read, recording_path
+
+    require()
+    choose(controller, allow_both=False)
+    if (episode is None) == (scenario is None):
+        raise InputError("give one of --episode I (a run folder) or --scenario NAME@SPEED (a folder of bmpc scenarios)")
+    if scenario is not None:
+        from bmpc.analysis.scenarios import run_index
+
+        episode = run_index(source, scenario)
+    assert episode is not None
+    path = recording_path(source, controller, episode)
+    if not path.is_file():
+        raise InputError(f"{path}: no recording of episode {episode} ({controller}) in {source}")
+    check_output("--out", [out_file] + ([png] if png is not None else []), [source])
+    done = export(read(path), out_file)
+    out.print(
+        f"wrote {done.path}: {len(done.av_ids)} AVs, {len(done.ped_ids)} pedestrians, the ego (AV under test) obstacle {done.ego_id} "
+        f"and planning problem 300"
+    )
+    if png is not None:
+        out.print(f"wrote {render(done.path, png)}")
 
 
 @app.command("compare")
