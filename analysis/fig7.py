@@ -9,7 +9,6 @@ scale and framed by ``view.*``.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +18,6 @@ from matplotlib.patches import Rectangle
 
 from bmpc.analysis.definitions import SLOW_ACCEL, interactions
 from bmpc.analysis.figures import _save
-from bmpc.config import Config, from_dict
 from bmpc.errors import InputError
 from bmpc.record import CROSS_COLOR, KEEP_COLOR, Recording, read, read_geometry
 
@@ -55,7 +53,7 @@ def default_times(rec: Recording, av: int, ped_x: float, half_length: float) -> 
 
 def draw(path: Path, times: list[float] | None = None) -> Fig7:
     rec = read(path)
-    cfg: Config = from_dict(json.loads(rec.meta["config"]))
+    cfg = rec.config
     rows = interactions(cfg, rec)
     row = next((r for r in rows if r["crossed"]), rows[0])
     if "av" not in row:

@@ -8,7 +8,6 @@ The definitions (interacting AV, interaction window, metrics) live in ``bmpc.ana
 
 from __future__ import annotations
 
-import json
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from bmpc.analysis.definitions import interactions
-from bmpc.config import Config, from_dict
+from bmpc.config import Config
 from bmpc.errors import InputError
 from bmpc.record import MANIFEST, PREDICTION_STRIDE, RECORDINGS, Recording, read, read_geometry, read_manifest
 
@@ -155,7 +154,7 @@ def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[
     if len(groups) > 1:  # one configuration, but several seeds or models: never mixed
         listing = "; ".join(f"seed {seed}, model {model[:12]} ({n} recordings)" for (seed, model), n in groups.items())
         raise InputError(f"{run_dir}: recordings of config {chosen} come from different seeds or models: {listing}")
-    cfg = from_dict(json.loads(recs[0].meta["config"]))
+    cfg = recs[0].config
     rows = [row for r in recs for row in interactions(cfg, r)]
     av_steps = pd.concat([_keyed(r, r.avs) for r in recs], ignore_index=True)
     frame = pd.DataFrame(rows).sort_values(["controller", "index", "ped"], ignore_index=True)

@@ -13,7 +13,6 @@ one timeline) and shows the two scenes with their speed and acceleration overlai
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import socket
@@ -28,7 +27,7 @@ from urllib.parse import quote
 import rerun.blueprint as rrb
 
 from bmpc.analysis.definitions import interactions
-from bmpc.config import Config, from_dict
+from bmpc.config import Config
 from bmpc.controllers import CONTROLLERS, REGISTRY, choose
 from bmpc.controllers import label as label_of
 from bmpc.errors import InputError
@@ -48,7 +47,7 @@ class Focus:
 def focus(rec: Recording) -> Focus:
     """The walk start of the first pedestrian who crossed (or, without a crossing, pedestrian 0's
     entry into the decision zone) and that pedestrian's interaction window."""
-    cfg = from_dict(json.loads(rec.meta["config"]))
+    cfg = rec.config
     rows = interactions(cfg, rec)
     row = next((r for r in rows if r["crossed"]), rows[0])
     end = float(rec.pedestrian["t"].max())

@@ -157,9 +157,7 @@ def scenarios(
 def library_entries(cfg: Config, library: str | Path | None = None, commonroad: str | Path | None = None) -> tuple[list, str]:
     """The scenarios of a library TOML (default: the packaged one) or of a CommonRoad file, and the
     library's text (which the scenario folder keeps)."""
-    import tempfile
-
-    from bmpc.scenario.spec import LIBRARY, load_library
+    from bmpc.scenario.spec import LIBRARY, load_library, parse_library
 
     if commonroad is None:
         path = Path(library) if library is not None else LIBRARY
@@ -169,7 +167,4 @@ def library_entries(cfg: Config, library: str | Path | None = None, commonroad: 
     from bmpc.commonroad import to_library
 
     text = to_library(cfg, Path(commonroad))
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "library.toml"
-        path.write_text(text)
-        return load_library(cfg, path), text
+    return parse_library(cfg, text, Path(commonroad)), text

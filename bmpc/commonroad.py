@@ -25,10 +25,13 @@ recording's ``dt`` as the time step):
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import json
 import logging
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -36,7 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from bmpc import __version__
-from bmpc.config import Config, from_dict
+from bmpc.config import Config
 from bmpc.errors import InputError
 from bmpc.io import atomic_path
 from bmpc.record import Recording
@@ -206,7 +209,7 @@ def export(rec: Recording, out: Path, ego: int | None = None) -> Exported:
     from commonroad.common.file_writer import CommonRoadFileWriter, OverwriteExistingFile
     from commonroad.scenario.scenario import Tag
 
-    cfg = from_dict(json.loads(rec.meta["config"]))
+    cfg = rec.config
     built = to_scenario(cfg, rec, ego)
     out = Path(out)
     with atomic_path(out) as tmp, _quiet():
@@ -238,25 +241,15 @@ def read(path: Path):
         raise InputError(f"{path}: not a CommonRoad scenario ({type(e).__name__}: {str(e)[:120]})") from None
 
 
-class _quiet:
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
     """CommonRoad's and CriMe's packages print and log per call: silenced while they work."""
-
-    def __enter__(self):
-        import contextlib
-        import io
-
-        self._stack = contextlib.ExitStack()
-        self._stack.enter_context(contextlib.redirect_stdout(io.StringIO()))
-        logging.disable(logging.WARNING)
-        return self
-
-    def __exit__(self, *exc):
+    logging.disable(logging.WARNING)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
         logging.disable(logging.NOTSET)
-        self._stack.close()
-        return False
-
-
-CRIME_MEASURES = ("TTC", "TTCE", "DCE", "PET")
 
 
 def crime_criticality(cfg: Config, rec: Recording, ped: int, ego: int | None = None) -> dict[str, float]:

@@ -54,7 +54,7 @@ import pyarrow.compute as pc
 import rerun as rr
 from rerun.chunk import Chunk, ChunkStore
 
-from bmpc.config import Config, to_dict
+from bmpc.config import Config, from_dict, to_dict
 from bmpc.controllers import CONTROLLERS, REGISTRY
 from bmpc.errors import InputError
 from bmpc.frame import Frame
@@ -486,6 +486,11 @@ class Recording:
     avs: pd.DataFrame  # av, t, x, v, a, jerk, status, state, sides, cost, solve_time_s, iterations, spawn_t, arrival_t
     events: pd.DataFrame  # kind, t, av, ped, value, accepted
     peds: pd.DataFrame  # one row per pedestrian: ped and PED_INFO
+
+    @property
+    def config(self) -> Config:
+        """The configuration the episode ran with (its metadata's ``config``)."""
+        return from_dict(json.loads(self.meta["config"]))
 
 
 def _column(batch: pa.RecordBatch, name: str) -> np.ndarray:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from bmpc.config import Config
-from bmpc.pedestrian.gap_model import GapModel, train
+from bmpc.pedestrian.gap_model import GapModel, save_model, train
 from bmpc.pedestrian.synth import synthesize
 
 
@@ -32,6 +32,14 @@ def trained(dataset) -> tuple[GapModel, dict]:
 @pytest.fixture(scope="session")
 def model(trained) -> GapModel:
     return trained[0]
+
+
+@pytest.fixture(scope="session")
+def model_file(tmp_path_factory, model) -> Path:
+    """The session's model saved as a file, for the commands and APIs that take a model path."""
+    path = tmp_path_factory.mktemp("model") / "gap_acceptance.skops"
+    save_model(model, path)
+    return path
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:

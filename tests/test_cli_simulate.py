@@ -13,15 +13,7 @@ import psutil
 import pytest
 
 from bmpc import record
-from bmpc.pedestrian.gap_model import save_model
 from tests.conftest import assert_user_error, run_cli
-
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory, model):
-    path = tmp_path_factory.mktemp("model") / "gap_acceptance.skops"
-    save_model(model, path)
-    return path
 
 
 def _recordings(run: Path) -> list[Path]:

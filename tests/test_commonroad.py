@@ -17,16 +17,8 @@ from bmpc import commonroad as cr
 from bmpc.analysis.scenarios import pair_metrics
 from bmpc.config import Config, to_dict
 from bmpc.errors import InputError
-from bmpc.pedestrian.gap_model import save_model
 from bmpc.record import Recording, read, recording_path
 from tests.conftest import assert_user_error, run_cli
-
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory, model):
-    path = tmp_path_factory.mktemp("model") / "gap_acceptance.skops"
-    save_model(model, path)
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -24,13 +24,6 @@ N = 3
 
 
 @pytest.fixture(scope="module")
-def model_file(tmp_path_factory, model):
-    path = tmp_path_factory.mktemp("model") / "gap_acceptance.skops"
-    save_model(model, path)
-    return path
-
-
-@pytest.fixture(scope="module")
 def other_model(tmp_path_factory, model):
     """A different, valid model file: the same classifier with its sigmoid's intercept moved."""
     import copy

@@ -335,10 +335,19 @@ def load_library(cfg: Config, path: Path | str | None = None) -> list[Scenario]:
     """Every entry of the library at ``path`` (default ``LIBRARY``), validated, in file order."""
     path = Path(path) if path is not None else LIBRARY
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_text()
     except FileNotFoundError:
         raise ScenarioError(f"{path}: scenario library not found") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return parse_library(cfg, text, path)
+
+
+def parse_library(cfg: Config, text: str, path: Path) -> list[Scenario]:
+    """Every entry of a library's TOML ``text``, validated, in order; errors name ``path``."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     extra = set(data) - {"defaults", "scenario"}
     if extra:
