@@ -207,6 +207,14 @@ class Predictor:
     stopping_fraction: float = _f(0.75, 0, 1, "a walker slower than this share of their walking speed is stopping [-]")
     cross_vy: float = _f(0.3, 0.05, 2, "lateral speed above which a pedestrian off their path crosses [m/s]")
     cross_offset: float = _f(0.1, 0.01, 2, "lateral offset from the sidewalk path that starts a crossing [m]")
+    cross_guard: str = _choice(
+        "offset",
+        ("offset", "heading"),
+        "what starts and holds Cross on the sidewalk: 'offset' (cross_offset off the path moving toward the road faster than cross_vy; "
+        "held while still off the path: the paper's) or 'heading' (also moving toward the road at least cross_heading steeply; held "
+        "only while still moving toward it: a weaving walker is not stepping out)",
+    )
+    cross_heading: float = _f(45.0, 0, 89, "cross_guard = 'heading': least angle of the velocity from the sidewalk's direction [deg]")
     commit_time: float = _f(0.3, 0.1, 10, "a still pedestrian this long into a gap has rejected it [s]")
     mode_rule: str = _choice(
         "risk-budget",

@@ -33,6 +33,7 @@ def test_the_profile_turns_every_piece_on_and_is_hashed(tmp_path):
     assert "careful" in profiles()
     c = CAREFUL
     assert c.predictor.road_watch and c.predictor.velocity_growth and c.mpc.crosswalk_right_of_way and c.mpc.clearance_everywhere
+    assert c.predictor.cross_guard == "heading" and c.predictor.rectangle_growth == "along"  # drift: docs/tracks.md
     assert not c.predictor.standing_may_go and c.pedestrian.yield_offers_gap  # may-go: its own key, too costly
     assert c.safety.emergency_brake
     assert config_hash(c) != config_hash(Config())
@@ -71,6 +72,40 @@ def test_stepping_onto_the_road_past_the_crosswalk_is_a_crossing(cfg, model):
     assert careful[-1].state == State.CROSS
     first = next(k for k, p in enumerate(careful) if p.state == State.CROSS)
     assert zs[first, 1] < cfg.road.near_curb_y + 0.2  # seen at the curb, not in the lane
+
+
+def _weave(cfg):
+    """Walking the sidewalk at 1.25 m/s through the decision zone, drifting 0.45 m/s toward the road
+    for 0.8 s (0.36 m, still on the sidewalk), then walking straight on at the new y."""
+    t = np.arange(70) * cfg.dt
+    x = -6.0 + 1.25 * t
+    vy = np.where((t >= 4.0) & (t < 4.8), 0.45, 0.0)
+    y = cfg.road.sidewalk_y + np.cumsum(vy) * cfg.dt
+    assert y.max() < cfg.road.near_curb_y
+    return np.stack([x, y], axis=1)
+
+
+def test_a_weaving_walker_is_not_stepping_out(cfg, model):
+    zs = _weave(cfg)
+    _, paper = _walk(cfg, model, zs)
+    _, careful = _walk(CAREFUL, model, zs)
+    in_zone = [k for k, z in enumerate(zs) if cfg.road.decision_zone_start <= z[0] <= cfg.road.decision_zone_end]
+    # the paper's guard takes the drift for stepping out, and holds it while the walker is off the path
+    assert paper[in_zone[-1]].state == State.CROSS
+    assert careful[-1].state != State.CROSS and all(p.state != State.CROSS for p in careful)
+
+
+def test_both_guards_see_a_pedestrian_step_out(cfg, model):
+    """Standing at the crosswalk for 3 s, then stepping toward the road at 1.2 m/s."""
+    y = np.r_[np.full(30, cfg.road.sidewalk_y), cfg.road.sidewalk_y + 1.2 * cfg.dt * np.arange(1, 21)]
+    zs = np.stack([np.zeros(len(y)), y], axis=1)
+    first = {}
+    for name, c in (("paper", cfg), ("careful", CAREFUL)):
+        _, out = _walk(c, model, zs)
+        first[name] = next(k for k, p in enumerate(out) if p.state == State.CROSS)
+        assert all(p.state == State.CROSS for p in out[first[name] :])
+    assert zs[first["careful"], 1] < cfg.road.near_curb_y  # seen on the sidewalk, before the road
+    assert first["careful"] - first["paper"] <= 1  # the heading costs at most one step here
 
 
 def test_a_runner_is_predicted_at_their_speed(cfg, model):

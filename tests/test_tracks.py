@@ -11,7 +11,7 @@ import pytest
 
 from bmpc.config import Config, load_config
 from bmpc.errors import InputError
-from bmpc.pedestrian.predictor import Predictor
+from bmpc.pedestrian.predictor import Predictor, curb_bounded
 from bmpc.pedestrian.states import State
 from bmpc.pedestrian.track_eval import covariances, fit_growth, summarize, windows
 from bmpc.pedestrian.tracks import TRACK_FILE, import_tracks, read_ethucy
@@ -162,6 +162,28 @@ def test_drift_growth_stops_at_the_curb_outside_crossing_modes(model):
         t = k * base.dt
         o = plain.update(t, np.array([-8.0 + 1.3 * t, base.road.sidewalk_y]), np.array([0]), np.array([200.0]), np.array([15.0]))
     np.testing.assert_allclose(o.modes[0].rects[:, 3] - o.modes[0].mean[:, 1], o.modes[0].mean[:, 1] - o.modes[0].rects[:, 2])
+
+
+def test_drift_growth_stops_at_the_far_curb_too_and_crossings_keep_to_the_crosswalk(model):
+    """After a crossing the walker walks away on the far sidewalk: their drift toward the road stops at
+    that curb. A crossing mode's growth along the road stays speed_sd_cross (the drift is a sidewalk
+    walker's)."""
+    cfg = Config()
+    far, half, n = cfg.road.far_curb_y, cfg.pedestrian.body_size / 2, 5
+    mean = np.stack([np.linspace(2, 7, n), np.full(n, cfg.road.far_sidewalk_y)], axis=1)
+    rects = np.stack([mean[:, 0] - 1, mean[:, 0] + 1, mean[:, 1] - 2.0, mean[:, 1] + 2.0], axis=1)
+    away = curb_bounded(cfg, rects, mean, np.full(n, int(State.WALK_AWAY)))
+    assert (away[:, 2] >= far - half - 1e-12).all() and (away[:, [0, 1, 3]] == rects[:, [0, 1, 3]]).all()
+    crossing = curb_bounded(cfg, rects, mean, np.full(n, int(State.CROSS)))
+    np.testing.assert_array_equal(crossing, rects)  # a crossing keeps the full growth
+    drift = dataclasses.replace(cfg, predictor=dataclasses.replace(cfg.predictor, rectangle_growth="drift", drift_sd=0.3))
+    covs = []
+    for c in (cfg, drift):
+        pred = Predictor(c, model)
+        for k in range(20):
+            pred.update(k * c.dt, np.array([0.0, c.road.sidewalk_y]), np.array([0]), np.array([200.0]), np.array([15.0]))
+        covs.append(pred._mode_cov(np.full(c.horizon_steps, int(State.CROSS))))
+    np.testing.assert_allclose(covs[0], covs[1])  # crossing: the same growth with or without the drift
 
 
 def test_windows_refuse_a_horizon_beyond_the_predictors(cfg):

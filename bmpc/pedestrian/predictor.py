@@ -6,7 +6,9 @@ and the AVs (id, centre x, speed). The predictor
 1. tracks position and velocity with a constant-velocity filterpy ``KalmanFilter``;
 2. estimates the discrete state with guards: on the road, or in the decision zone (Assumption 2:
    crossings start at the crosswalk) stepped ``cross_offset`` off the sidewalk path while moving
-   laterally faster than ``cross_vy`` -> Cross (held while on the road or still stepping out);
+   laterally faster than ``cross_vy`` -> Cross (held while on the road or still stepping out;
+   with ``cross_guard = "heading"`` the motion must also point toward the road at least
+   ``cross_heading`` steeply, and only moving toward it holds: real walkers weave);
    beyond the far curb, or past the decision zone on the near sidewalk -> Walk away (absorbing:
    the AVs assume intent until the pedestrian has walked out of the zone); slower than
    ``wait_speed``, or slowing below ``stopping_fraction`` of the walking speed -> Wait; otherwise
@@ -113,13 +115,16 @@ class Tracker:
 
 def curb_bounded(cfg: Config, rects: np.ndarray, mean: np.ndarray, states: np.ndarray) -> np.ndarray:
     """Own-frame rectangles whose road-side edge, in rows that are not crossing and whose mean is on
-    the sidewalk, stops at the curb (plus half the body: someone at the curb's edge); a crossing
-    mode, or a pedestrian already on the road, keeps the full growth."""
+    a sidewalk (the near one, or the far one a crossing walks away on), stops at that curb (plus half
+    the body: someone at the curb's edge); a crossing mode, or a pedestrian on the road, keeps the
+    full growth."""
     half = cfg.pedestrian.body_size / 2
-    curb = cfg.road.near_curb_y
-    bounded = (states != int(State.CROSS)) & (mean[:, 1] <= curb)
+    near, far = cfg.road.near_curb_y, cfg.road.far_curb_y
+    walking = states != int(State.CROSS)
     out = rects.copy()
-    out[:, 3] = np.where(bounded, np.minimum(rects[:, 3], np.maximum(curb + half, mean[:, 1] + half)), rects[:, 3])
+    on_near, on_far = walking & (mean[:, 1] <= near), walking & (mean[:, 1] >= far)
+    out[:, 3] = np.where(on_near, np.minimum(rects[:, 3], np.maximum(near + half, mean[:, 1] + half)), rects[:, 3])
+    out[:, 2] = np.where(on_far, np.maximum(rects[:, 2], np.minimum(far - half, mean[:, 1] - half)), rects[:, 2])
     return out
 
 
@@ -202,14 +207,16 @@ class Predictor:
         self._gap_t: float | None = None
         self._cross_speed = self._walk_speed
         self._may_go = False
+        self._steep = float(np.tan(np.radians(cfg.predictor.cross_heading)))
 
     # -- estimation ---------------------------------------------------------------------------
     def _estimate_state(self, pos: np.ndarray, vel: np.ndarray) -> State:
         cfg, p = self.cfg, self.cfg.predictor
         road = cfg.road
+        steep = p.cross_guard == "offset" or vel[1] > abs(vel[0]) * self._steep  # turned toward the road
         if p.road_watch and pos[1] < road.far_curb_y:  # what is on the road, whatever the automaton says
             off_sidewalk = pos[1] > road.near_curb_y + 2 * p.measurement_sd
-            if off_sidewalk or vel[1] > p.watch_vy:
+            if off_sidewalk or (vel[1] > p.watch_vy and steep):
                 return State.CROSS
         if self.state == State.WALK_AWAY:
             return State.WALK_AWAY
@@ -217,9 +224,11 @@ class Predictor:
             return State.WALK_AWAY
         near_crosswalk = road.decision_zone_start <= pos[0] <= road.decision_zone_end  # Assumption 2
         offset = pos[1] - self._path_y
-        stepped_out = near_crosswalk and offset > p.cross_offset and vel[1] > p.cross_vy
+        # with cross_guard = "heading" weaving is not stepping out: the motion must turn toward the road
+        stepped_out = near_crosswalk and offset > p.cross_offset and vel[1] > p.cross_vy and steep
         # A crossing holds while on the road or still stepping out; a false start on the sidewalk ends.
-        still_crossing = self.state == State.CROSS and (offset > p.cross_offset or vel[1] > p.cross_vy / 2)
+        held = vel[1] > p.cross_vy / 2 or (p.cross_guard == "offset" and offset > p.cross_offset)
+        still_crossing = self.state == State.CROSS and held
         if pos[1] > road.near_curb_y or stepped_out or still_crossing:
             return State.CROSS
         speed = np.hypot(*vel)
@@ -317,8 +326,9 @@ class Predictor:
         if p.rectangle_growth == "isotropic":  # as a plain CV filter: the walking speed's uncertainty both ways
             sx = sy = np.where(along_x | crossing, p.speed_sd_along, p.speed_sd_wait)
         else:
+            # the drift is a sidewalk walker's (real tracks); a crossing keeps to the crosswalk
             across = p.drift_sd if p.rectangle_growth == "drift" else p.speed_sd_cross
-            sx = np.where(along_x, p.speed_sd_along, np.where(crossing, across, p.speed_sd_wait))
+            sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
             sy = np.where(crossing, p.speed_sd_along, np.where(along_x, across, p.speed_sd_wait))
         cov = np.repeat(self._tracker.kf.P[None, :2, :2], len(states), axis=0)
         if p.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
