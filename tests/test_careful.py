@@ -33,7 +33,7 @@ def test_the_profile_turns_every_piece_on_and_is_hashed(tmp_path):
     assert "careful" in profiles()
     c = CAREFUL
     assert c.predictor.road_watch and c.predictor.velocity_growth and c.mpc.crosswalk_right_of_way and c.mpc.clearance_everywhere
-    assert c.predictor.cross_guard == "heading" and c.predictor.rectangle_growth == "along"  # drift: docs/tracks.md
+    assert c.predictor.cross_guard == "heading" and c.predictor.rectangle_growth == "drift"
     assert not c.predictor.standing_may_go and c.pedestrian.yield_offers_gap  # may-go: its own key, too costly
     assert c.safety.emergency_brake
     assert config_hash(c) != config_hash(Config())
