@@ -8,8 +8,9 @@ The definitions (interacting AV, interaction window, metrics) live in ``bmpc.ana
 
 from __future__ import annotations
 
+import functools
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -120,23 +121,48 @@ def misplacement(run_dir: Path, path: Path, meta: dict) -> str | None:
     return None
 
 
-def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> Run:
-    """Read every recording of a run; bad files are skipped with a warning naming them."""
+READ_WORKERS = 2  # processes that read a large run's recordings (decoding and metrics are per recording)
+PARALLEL_FROM = 64  # recordings: fewer are read in this process (a worker's start-up costs more)
+
+
+def _read_one(run_dir: Path, path: Path) -> tuple[Recording | None, list[dict], str | None]:
+    """One recording and its interaction rows, or (None, [], why it is left out)."""
+    try:
+        rec = read(path)
+    except InputError as exc:
+        return None, [], f"skipping {exc}"
+    misplaced = misplacement(run_dir, path, rec.meta)
+    if misplaced:
+        return None, [], f"leaving out {path}: {misplaced}"
+    return rec, list(interactions(rec.config, rec)), None
+
+
+def _read_all(run_dir: Path, files: list[Path], workers: int) -> Iterator[tuple[Recording | None, list[dict], str | None]]:
+    """``_read_one`` for every file, in order: in ``workers`` processes for a large run."""
+    if workers < 2 or len(files) < PARALLEL_FROM:
+        yield from (_read_one(run_dir, path) for path in files)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield from pool.map(functools.partial(_read_one, run_dir), files, chunksize=8)
+
+
+def load_run(
+    run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None, workers: int = READ_WORKERS
+) -> Run:
+    """Read every recording of a run (a large run in ``workers`` processes; the result does not
+    depend on how many); bad files are skipped with a warning naming them."""
     files = find_recordings(run_dir)
-    recs, skipped = [], []
-    for i, path in enumerate(files):
-        try:
-            rec = read(path)
-        except InputError as exc:
-            warnings.warn(f"skipping {exc}", stacklevel=2)
+    recs, rows_of, skipped = [], {}, []
+    for i, (path, (rec, rows, why)) in enumerate(zip(files, _read_all(Path(run_dir), files, workers), strict=True)):
+        if rec is None:
+            warnings.warn(why, stacklevel=2)
             skipped.append(str(path))
         else:
-            misplaced = misplacement(Path(run_dir), path, rec.meta)
-            if misplaced:
-                warnings.warn(f"leaving out {path}: {misplaced}", stacklevel=2)
-                skipped.append(str(path))
-            else:
-                recs.append(rec)
+            recs.append(rec)
+            rows_of[id(rec)] = rows
         if progress:
             progress(i + 1, len(files))
     if not recs:
@@ -155,7 +181,7 @@ def load_run(run_dir: Path, config_hash: str | None = None, progress: Callable[[
         listing = "; ".join(f"seed {seed}, model {model[:12]} ({n} recordings)" for (seed, model), n in groups.items())
         raise InputError(f"{run_dir}: recordings of config {chosen} come from different seeds or models: {listing}")
     cfg = recs[0].config
-    rows = [row for r in recs for row in interactions(cfg, r)]
+    rows = [row for r in recs for row in rows_of[id(r)]]  # each from its own (equal) configuration
     av_steps = pd.concat([_keyed(r, r.avs) for r in recs], ignore_index=True)
     frame = pd.DataFrame(rows).sort_values(["controller", "index", "ped"], ignore_index=True)
     seed, model = provenance(recs[0].meta)

@@ -6,6 +6,7 @@ import pytest
 
 import bmpc
 from bmpc import record
+from bmpc.analysis import frames
 from bmpc.config import load_config
 from bmpc.pedestrian.gap_model import save_model
 from bmpc.sim.episode import run_episode
@@ -31,7 +32,7 @@ def test_an_episode_log_gives_the_frames_its_recording_gives(model, tmp_path):
         assert frames.path is None and frames.meta["index"] == 2
 
 
-def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path):
+def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path, monkeypatch):
     save_model(model, tmp_path / "m.skops")
     cfg = load_config(None, {"sim.time_cap": 30.0})
     run = bmpc.simulate(2, tmp_path / "run", seed=4, config=cfg, model=tmp_path / "m.skops", scheduler="synchronous")
@@ -55,6 +56,17 @@ def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path):
     again = bmpc.load_run(tmp_path / "run")
     pd.testing.assert_frame_equal(again.interactions, run.interactions)
     assert np.isfinite(run.interactions["t_des"]).any()
+    # read in two processes (as a large run is), with a bad file among them: the same frames and warnings
+    (tmp_path / "run" / "recordings" / "bmpc" / "bad.rrd").write_bytes(b"not a recording")
+    monkeypatch.setattr(frames, "PARALLEL_FROM", 1)
+    with pytest.warns(UserWarning, match="skipping .*bad.rrd") as seen:
+        two = frames.load_run(tmp_path / "run", workers=2)
+    with pytest.warns(UserWarning) as seen_one:
+        one = frames.load_run(tmp_path / "run", workers=1)
+    assert [str(w.message) for w in seen] == [str(w.message) for w in seen_one] and two.skipped == one.skipped
+    for name in ("interactions", "episodes", "avs", "pedestrians", "events", "decisions"):
+        pd.testing.assert_frame_equal(getattr(two, name), getattr(one, name), check_exact=True)
+    pd.testing.assert_frame_equal(one.interactions, run.interactions)
 
 
 def test_scenarios_returns_the_table_it_writes(model, tmp_path):
