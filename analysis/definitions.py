@@ -107,27 +107,27 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
     if avs.empty or not len(t):
         return row
     ped_at = pd.Series(np.arange(len(t)), index=np.round(t, 6))
-    steps = avs.assign(k=ped_at.reindex(np.round(avs["t"].to_numpy(), 6)).to_numpy())
-    steps = steps[np.isfinite(steps["k"])]
-    k = steps["k"].to_numpy(dtype=int)
-    dist = stepwise_distance(cfg, steps["av"].to_numpy(), steps["t"].to_numpy(), steps["x"].to_numpy(), px[k], py[k])  # swept
-    steps = steps.assign(dist=dist, passed=steps["x"].to_numpy() + half_l < px[k])
-    if steps.empty:
+    k = ped_at.reindex(np.round(avs["t"].to_numpy(), 6)).to_numpy()
+    seen = np.isfinite(k)  # the AV steps at the pedestrian's instants, as numpy columns
+    k = k[seen].astype(int)
+    s_av, s_t, s_x = (avs[c].to_numpy()[seen] for c in ("av", "t", "x"))
+    dist = stepwise_distance(cfg, s_av, s_t, s_x, px[k], py[k])  # swept
+    passed = s_x + half_l < px[k]
+    if not len(k):
         return row
-    row["avs_passing"] = count_passing(steps, exit_t)
-    row["close_passes"] = count_close_passes(cfg, steps, py[steps["k"].to_numpy(dtype=int)])
+    row["avs_passing"] = count_passing(s_av, s_t, passed, exit_t)
+    row["close_passes"] = count_close_passes(cfg, s_av, dist, avs["v"].to_numpy()[seen], py[k])
     entered = t[in_zone]
     zone_entry = _first(entered, float(t[0]))
     if crossed:
-        at_walk = steps[np.isclose(steps["t"], walk_start) & ~steps["passed"]]
-        av = int(at_walk.loc[at_walk["x"].idxmin(), "av"]) if len(at_walk) else int(steps.loc[steps["dist"].idxmin(), "av"])
+        at_walk = np.isclose(s_t, walk_start) & ~passed
+        av = int(s_av[at_walk][np.argmin(s_x[at_walk])]) if at_walk.any() else int(s_av[np.argmin(dist)])
         origin = walk_start
         left = t[(t > walk_start) & (ly - half_b > frame.lane_y(cfg)[1])]
         end_ped = _first(left, float(t[-1]))
     else:
-        zone_steps = steps[in_zone[steps["k"].to_numpy(dtype=int)]]
-        pool = zone_steps if len(zone_steps) else steps
-        av = int(pool.loc[pool["dist"].idxmin(), "av"])
+        pool = in_zone[k] if in_zone[k].any() else np.ones(len(k), bool)
+        av = int(s_av[pool][np.argmin(dist[pool])])
         origin = zone_entry
         end_ped = _first(t[(t > zone_entry) & (lx > road.decision_zone_end)], float(t[-1]))
     t_start = origin
@@ -135,17 +135,17 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
         pred = mine_ev.loc[(mine_ev["kind"] == "walk_predicted") & (mine_ev["av"] == av), "t"]
         if len(pred):
             t_start = min(t_start, float(pred.min()))
-    mine = steps[steps["av"] == av]
-    if crossed:  # the window ends when the pedestrian has left the lane or the AV has passed them
-        passed_at = mine.loc[mine["passed"].to_numpy() & (mine["t"].to_numpy() >= t_start), "t"]
-        t_end = min(end_ped, _first(passed_at.to_numpy(), np.inf))
-    else:
-        t_end = end_ped
+    mine = seen.copy()
+    mine[seen] = s_av == av  # the interacting AV's rows of avs
+    m_t, m_passed, m_dist = s_t[s_av == av], passed[s_av == av], dist[s_av == av]
+    # crossing, the window ends when the pedestrian has left the lane or the AV has passed them
+    t_end = min(end_ped, _first(m_t[m_passed & (m_t >= t_start)], np.inf)) if crossed else end_ped
     t_end = max(t_end, t_start)
-    window = mine[(mine["t"] >= t_start - 1e-9) & (mine["t"] <= t_end + 1e-9)]
-    if window.empty:  # the AV was not on the road in that window: take its nearest step
-        window = mine.iloc[[int(np.argmin(np.abs(mine["t"].to_numpy() - t_start)))]]
-    arrival = float(mine["arrival_t"].iloc[0])
+    window = (m_t >= t_start - 1e-9) & (m_t <= t_end + 1e-9)
+    if not window.any():  # the AV was not on the road in that window: take its nearest step
+        window = np.arange(len(m_t)) == int(np.argmin(np.abs(m_t - t_start)))
+    col = {c: avs[c].to_numpy()[mine] for c in ("v", "a", "jerk", "arrival_t", "solve_time_s")}
+    arrival = float(col["arrival_t"][0])
     row.update(
         {
             "av": av,
@@ -155,23 +155,24 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
             "t_int": t_end - t_start,
             "t_des": arrival - origin if np.isfinite(arrival) else np.nan,
             "t_des_window": arrival - t_start if np.isfinite(arrival) else np.nan,
-            "d_ped": float(window["dist"].min()) if crossed else np.nan,
-            "v_m": float(window["v"].mean()),
-            "a_m": float(window["a"].mean()),
-            "j_m": float(np.abs(window["jerk"]).mean()),
-            "slow_lead": slow_lead(mine, walk_start) if crossed else np.nan,
-            "solve_ms_mean": float(mine["solve_time_s"].mean() * 1e3),
+            "d_ped": float(m_dist[window].min()) if crossed else np.nan,
+            "v_m": float(pd.Series(col["v"][window]).mean()),
+            "a_m": float(pd.Series(col["a"][window]).mean()),
+            "j_m": float(pd.Series(np.abs(col["jerk"][window])).mean()),
+            "slow_lead": slow_lead(m_t, col["a"], walk_start) if crossed else np.nan,
+            "solve_ms_mean": float(pd.Series(col["solve_time_s"]).mean() * 1e3),
         }
     )
     return row
 
 
-def count_passing(steps: pd.DataFrame, exit_t: float) -> int:
+def count_passing(av: np.ndarray, t: np.ndarray, passed: np.ndarray, exit_t: float) -> int:
     """AVs that pass the pedestrian (not passed at an earlier step, passed at a later one, by exit_t).
 
-    ``steps``: one row per AV step with ``av``, ``t`` and ``passed`` (rear beyond the pedestrian)."""
-    keep = steps["t"].to_numpy() <= exit_t + 1e-9
-    av, t, passed = steps["av"].to_numpy()[keep], steps["t"].to_numpy()[keep], steps["passed"].to_numpy(dtype=bool)[keep]
+    One entry per AV step: the AV's id, the time and whether it has passed (rear beyond the
+    pedestrian)."""
+    keep = np.asarray(t) <= exit_t + 1e-9
+    av, t, passed = np.asarray(av)[keep], np.asarray(t)[keep], np.asarray(passed, dtype=bool)[keep]
     if not len(av):
         return 0
     order = np.lexsort((t, av))  # by AV, then time
@@ -188,16 +189,17 @@ def close_pass_steps(cfg: Config, dist: np.ndarray, v: np.ndarray, ped_y: np.nda
     return on_road & (np.asarray(dist) <= CLOSE_PASS_DISTANCE) & (np.asarray(v) > CLOSE_PASS_SPEED)
 
 
-def count_close_passes(cfg: Config, steps: pd.DataFrame, ped_y: np.ndarray) -> int:
-    """AVs with at least one close-pass step; ``steps`` has ``av``, ``dist`` and ``v`` per AV step."""
-    hit = close_pass_steps(cfg, steps["dist"].to_numpy(), steps["v"].to_numpy(), ped_y)
-    return int(steps.loc[hit, "av"].nunique())
+def count_close_passes(cfg: Config, av: np.ndarray, dist: np.ndarray, v: np.ndarray, ped_y: np.ndarray) -> int:
+    """AVs with at least one close-pass step; one entry per AV step (id, distance, speed, the
+    pedestrian's y)."""
+    hit = close_pass_steps(cfg, dist, v, ped_y)
+    return int(np.unique(np.asarray(av)[hit]).size)
 
 
-def slow_lead(av_steps: pd.DataFrame, walk_start: float) -> float:
-    """First time the AV's acceleration drops below SLOW_ACCEL within SLOW_WINDOW of the walk start,
-    minus the walk start [s]; NaN when it does not."""
-    t, a = av_steps["t"].to_numpy(), av_steps["a"].to_numpy()
+def slow_lead(t: np.ndarray, a: np.ndarray, walk_start: float) -> float:
+    """First time the AV's acceleration ``a`` (at times ``t``) drops below SLOW_ACCEL within
+    SLOW_WINDOW of the walk start, minus the walk start [s]; NaN when it does not."""
+    t, a = np.asarray(t, float), np.asarray(a, float)
     lo, hi = walk_start + SLOW_WINDOW[0], walk_start + SLOW_WINDOW[1]
     hit = t[(t >= lo - 1e-9) & (t <= hi + 1e-9) & (a < SLOW_ACCEL)]
     return float(hit.min()) - walk_start if len(hit) else np.nan
