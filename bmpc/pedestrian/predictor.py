@@ -54,10 +54,12 @@ Either way at least one mode is kept.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from numpy import dot
 
 from bmpc.config import Config
 from bmpc.config import Predictor as PredictorConfig
@@ -70,47 +72,87 @@ from bmpc.pedestrian.states import State
 WAIT_X_PREDICTED = -0.25  # [m] where the automaton expects an undecided pedestrian to stop
 
 
-class Tracker:
-    """Constant-velocity Kalman filter on positions, with its covariance over the horizon."""
+class _Gains:
+    """What a constant-velocity Kalman filter computes that does not depend on the data, shared by
+    every pedestrian of one configuration: the filterpy ``KalmanFilter`` run once (on zeros) gives
+    the covariance P_j and the gain K_j after the j-th observation (the same for every track, since
+    P never sees a measurement), and F^(k+1) with the accumulated process noise for the horizon."""
 
-    def __init__(self, cfg: Config) -> None:
-        p, n, dt = cfg.predictor, cfg.horizon_steps, cfg.dt
+    def __init__(self, dt: float, n: int, measurement_sd: float, process_accel_sd: float) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
         kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
-        kf.R = np.eye(2) * p.measurement_sd**2
+        kf.R = np.eye(2) * measurement_sd**2
         g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
-        kf.Q = g @ g.T * p.process_accel_sd**2
-        kf.P = np.diag([p.measurement_sd**2, p.measurement_sd**2, 0.25, 0.25])
-        self.kf = kf
-        self._prior_speed = p.default_speed
+        kf.Q = g @ g.T * process_accel_sd**2
+        kf.P = np.diag([measurement_sd**2, measurement_sd**2, 0.25, 0.25])
+        kf.x = np.zeros(4)
+        self._kf = kf
+        self.F, self.H = kf.F, kf.H
+        self.P: list[np.ndarray] = [kf.P.copy()]  # after the first observation: the prior
+        self.K: list[np.ndarray | None] = [None]
         self.steps = np.arange(1, n + 1) * dt  # time of row k: t + (k+1) dt
         # F^(k+1) and the accumulated process noise, for the covariance at row k.
-        self._Fk = np.stack([np.linalg.matrix_power(kf.F, k + 1) for k in range(n)])
+        self.Fk = np.stack([np.linalg.matrix_power(kf.F, k + 1) for k in range(n)])
         q_acc, qs = np.zeros((4, 4)), []
         for _ in range(n):
             q_acc = kf.F @ q_acc @ kf.F.T + kf.Q
             qs.append(q_acc.copy())
-        self._Qk = np.stack(qs)
-        self._started = False
+        self.Qk = np.stack(qs)
+        self.FkT = self.Fk.transpose(0, 2, 1)
+
+    def gain(self, j: int) -> np.ndarray:
+        """K_j, extending the table with filterpy's predict and update as tracks grow longer."""
+        while len(self.K) <= j:
+            self._kf.predict()
+            self._kf.update(np.zeros(2))
+            self.P.append(self._kf.P.copy())
+            self.K.append(self._kf.K.copy())
+        return self.K[j]  # type: ignore[return-value]
+
+
+@functools.lru_cache(maxsize=16)
+def _gains(dt: float, n: int, measurement_sd: float, process_accel_sd: float) -> _Gains:
+    return _Gains(dt, n, measurement_sd, process_accel_sd)
+
+
+class Tracker:
+    """Constant-velocity Kalman filter on positions, with its covariance over the horizon. The
+    covariances and gains are filterpy's, computed once per configuration (``_Gains``); per step
+    only the state is filtered, with filterpy's own formulas (x = F x; x += K (z - H x))."""
+
+    def __init__(self, cfg: Config) -> None:
+        p = cfg.predictor
+        self._g = _gains(cfg.dt, cfg.horizon_steps, p.measurement_sd, p.process_accel_sd)
+        self._prior_speed = p.default_speed
+        self.steps = self._g.steps
+        self.x = np.zeros(4)
+        self._j = -1  # observations filtered so far, minus one
+
+    @property
+    def P(self) -> np.ndarray:
+        """The state covariance after the latest observation (4 x 4; do not modify)."""
+        return self._g.P[max(self._j, 0)]
 
     def update(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Filter one position; returns the estimated position and velocity.
 
         The first observation sets the position; the velocity starts from the prior: walking at
         ``default_speed`` along the sidewalk toward the crosswalk (+x), as pedestrians enter."""
-        kf = self.kf
-        if not self._started:
-            kf.x = np.array([z[0], z[1], self._prior_speed, 0.0])
-            self._started = True
+        g = self._g
+        if self._j < 0:
+            self.x = np.array([z[0], z[1], self._prior_speed, 0.0])
+            self._j = 0
         else:
-            kf.predict()
-            kf.update(z)
-        return kf.x[:2].copy(), kf.x[2:].copy()
+            self._j += 1
+            k = g.gain(self._j)
+            x = dot(g.F, self.x)
+            self.x = x + dot(k, z - dot(g.H, x))
+        return self.x[:2].copy(), self.x[2:].copy()
 
     def horizon_cov(self) -> np.ndarray:
         """(N, 2, 2) position covariance at each row of the horizon."""
-        return (self._Fk @ self.kf.P @ self._Fk.transpose(0, 2, 1) + self._Qk)[:, :2, :2]
+        return (self._g.Fk @ self.P @ self._g.FkT + self._g.Qk)[:, :2, :2]
 
 
 def curb_bounded(cfg: Config, rects: np.ndarray, mean: np.ndarray, states: np.ndarray) -> np.ndarray:
@@ -283,7 +325,7 @@ class Predictor:
             pos, vel = fr.point(pos), fr.velocity(vel)
             modes = tuple(Mode(m.name, m.probability, m.states, fr.point(m.mean), fr.cov(m.cov), fr.rects(m.rects)) for m in modes)
         gap_p = self._gap_p if self._gap_t is not None else float("nan")
-        var = tuple(float(v) for v in np.diag(self._tracker.kf.P))
+        var = tuple(float(v) for v in np.diag(self._tracker.P))
         return Prediction(t, self.state, pos, vel, p_cross, gap_p, gap_started, modes, var)
 
     def _deciding(self, state: State, x: float) -> bool:
@@ -330,10 +372,10 @@ class Predictor:
             across = p.drift_sd if p.rectangle_growth == "drift" else p.speed_sd_cross
             sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
             sy = np.where(crossing, p.speed_sd_along, np.where(along_x, across, p.speed_sd_wait))
-        cov = np.repeat(self._tracker.kf.P[None, :2, :2], len(states), axis=0)
+        cov = np.repeat(self._tracker.P[None, :2, :2], len(states), axis=0)
         if p.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
-            sx = np.sqrt(sx**2 + np.where(along_x, self._tracker.kf.P[2, 2], 0.0))
-            sy = np.sqrt(sy**2 + np.where(crossing, self._tracker.kf.P[3, 3], 0.0))
+            sx = np.sqrt(sx**2 + np.where(along_x, self._tracker.P[2, 2], 0.0))
+            sy = np.sqrt(sy**2 + np.where(crossing, self._tracker.P[3, 3], 0.0))
         cov[:, 0, 0] += t2 * sx**2
         cov[:, 1, 1] += t2 * sy**2
         return cov

@@ -98,7 +98,7 @@ def windows(cfg: Config, tracks: pd.DataFrame, obs_s: float = 3.2, horizon_s: fl
             out["err"].append(f - (pos + vel * t[:, None]))
             base_v = (o[-1] - o[-1 - stride]) / STRIDE_S if n_obs > stride else vel
             out["err_base"].append(f - (o[-1] + base_v * t[:, None]))
-            out["p_pos"].append(tracker.kf.P[:2, :2].copy())
+            out["p_pos"].append(tracker.P[:2, :2].copy())
             out["p_filter"].append(tracker.horizon_cov()[rows])
             out["vel"].append(vel)
     if not out["scene"]:
