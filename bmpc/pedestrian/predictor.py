@@ -89,7 +89,7 @@ class _Gains:
         kf.x = np.zeros(4)
         self._kf = kf
         self.F, self.H = kf.F, kf.H
-        self.P: list[np.ndarray] = [kf.P.copy()]  # after the first observation: the prior
+        self.P: list[np.ndarray] = [_frozen(kf.P)]  # after the first observation: the prior
         self.K: list[np.ndarray | None] = [None]
         self.steps = np.arange(1, n + 1) * dt  # time of row k: t + (k+1) dt
         # F^(k+1) and the accumulated process noise, for the covariance at row k.
@@ -106,9 +106,16 @@ class _Gains:
         while len(self.K) <= j:
             self._kf.predict()
             self._kf.update(np.zeros(2))
-            self.P.append(self._kf.P.copy())
-            self.K.append(self._kf.K.copy())
+            self.P.append(_frozen(self._kf.P))
+            self.K.append(_frozen(self._kf.K))
         return self.K[j]  # type: ignore[return-value]
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only copy (the table is shared by every track)."""
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
 
 
 @functools.lru_cache(maxsize=16)
