@@ -83,3 +83,34 @@ def test_gap_probability_is_held_then_dropped_after_commit_time(cfg, model):
     n_commit = round(cfg.predictor.commit_time / cfg.dt)
     assert probs[start][2] and probs[start + n_commit][2]
     assert not probs[start + n_commit + 1][2]
+
+
+def test_the_shared_gain_table_filters_as_filterpy_does(cfg):
+    """The covariances and gains are computed once per configuration; every track's state and
+    covariance equal those of its own filterpy KalmanFilter, step for step, bit for bit."""
+    from filterpy.kalman import KalmanFilter
+
+    from bmpc.pedestrian.predictor import Tracker
+
+    p, dt = cfg.predictor, cfg.dt
+    rng = np.random.default_rng(3)
+    for length in (1, 7, 260):  # the second and third tracks reuse and then extend the table
+        zs = np.cumsum(rng.normal(0.0, 0.12, (length, 2)), axis=0) + np.array([-6.0, cfg.road.sidewalk_y])
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+        kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
+        kf.R = np.eye(2) * p.measurement_sd**2
+        g = np.array([[dt**2 / 2, 0], [0, dt**2 / 2], [dt, 0], [0, dt]])
+        kf.Q = g @ g.T * p.process_accel_sd**2
+        kf.P = np.diag([p.measurement_sd**2, p.measurement_sd**2, 0.25, 0.25])
+        tracker = Tracker(cfg)
+        for j, z in enumerate(zs):
+            if j == 0:
+                kf.x = np.array([z[0], z[1], p.default_speed, 0.0])
+            else:
+                kf.predict()
+                kf.update(z)
+            pos, vel = tracker.update(z)
+            np.testing.assert_array_equal(np.r_[pos, vel], kf.x)
+            np.testing.assert_array_equal(tracker.P, kf.P)
+        assert not tracker.P.flags.writeable  # shared by every track
