@@ -13,7 +13,7 @@ from bmpc.analysis import definitions
 from bmpc.analysis import frames as frames_mod
 from bmpc.analysis.figures import fig8, fig9, fig_gaps
 from bmpc.analysis.tables import claims, table3, table4, table4_display, to_markdown
-from bmpc.io import folder_lock, staged_folder, write_bytes_atomic
+from bmpc.io import LOCK_FILE, folder_lock, staged_folder, write_bytes_atomic
 
 
 @dataclass
@@ -52,8 +52,10 @@ def missing_episodes(run_dir: Path) -> str | None:
 
 def make_report(run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None) -> Report:
     run_dir = Path(run_dir)
-    frames_mod.find_recordings(run_dir)  # a missing folder or one without recordings: one line, nothing made
-    with folder_lock(run_dir, "report"):  # not while simulate writes the folder
+    if not (run_dir / LOCK_FILE).exists():  # a folder no bmpc command has written: refused without leaving a lock behind
+        frames_mod.find_recordings(run_dir)  # a missing folder or one without recordings: one line, nothing made
+    with folder_lock(run_dir, "report"):  # not while simulate writes the folder, even before its first recording
+        frames_mod.find_recordings(run_dir)
         return _make_report(run_dir, config_hash, progress)
 
 
