@@ -135,9 +135,10 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
         pred = mine_ev.loc[(mine_ev["kind"] == "walk_predicted") & (mine_ev["av"] == av), "t"]
         if len(pred):
             t_start = min(t_start, float(pred.min()))
+    own = s_av == av
     mine = seen.copy()
-    mine[seen] = s_av == av  # the interacting AV's rows of avs
-    m_t, m_passed, m_dist = s_t[s_av == av], passed[s_av == av], dist[s_av == av]
+    mine[seen] = own  # the interacting AV's rows of avs
+    m_t, m_passed, m_dist = s_t[own], passed[own], dist[own]
     # crossing, the window ends when the pedestrian has left the lane or the AV has passed them
     t_end = min(end_ped, _first(m_t[m_passed & (m_t >= t_start)], np.inf)) if crossed else end_ped
     t_end = max(t_end, t_start)

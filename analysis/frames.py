@@ -155,14 +155,14 @@ def load_run(
     """Read every recording of a run (a large run in ``workers`` processes; the result does not
     depend on how many); bad files are skipped with a warning naming them."""
     files = find_recordings(run_dir)
-    recs, rows_of, skipped = [], {}, []
+    recs, rows_of, skipped = [], [], []
     for i, (path, (rec, rows, why)) in enumerate(zip(files, _read_all(Path(run_dir), files, workers), strict=True)):
         if rec is None:
             warnings.warn(why, stacklevel=2)
             skipped.append(str(path))
         else:
             recs.append(rec)
-            rows_of[id(rec)] = rows
+            rows_of.append(rows)
         if progress:
             progress(i + 1, len(files))
     if not recs:
@@ -175,13 +175,14 @@ def load_run(
     chosen = config_hash if config_hash is not None else hashes.index[0]
     if chosen not in hashes.index:
         raise InputError(f"--config-hash {chosen}: no recording in {run_dir} has it (found {', '.join(hashes.index)})")
-    recs = [r for r in recs if r.meta["config_hash"] == chosen]
+    keep = [r.meta["config_hash"] == chosen for r in recs]
+    recs, rows_of = [r for r, k in zip(recs, keep, strict=True) if k], [x for x, k in zip(rows_of, keep, strict=True) if k]
     groups = pd.Series([provenance(r.meta) for r in recs]).value_counts()
     if len(groups) > 1:  # one configuration, but several seeds or models: never mixed
         listing = "; ".join(f"seed {seed}, model {model[:12]} ({n} recordings)" for (seed, model), n in groups.items())
         raise InputError(f"{run_dir}: recordings of config {chosen} come from different seeds or models: {listing}")
     cfg = recs[0].config
-    rows = [row for r in recs for row in rows_of[id(r)]]  # each from its own (equal) configuration
+    rows = [row for part in rows_of for row in part]  # each from its own (equal) configuration
     av_steps = pd.concat([_keyed(r, r.avs) for r in recs], ignore_index=True)
     frame = pd.DataFrame(rows).sort_values(["controller", "index", "ped"], ignore_index=True)
     seed, model = provenance(recs[0].meta)
