@@ -179,6 +179,24 @@ def test_pruning_never_drops_the_winner(cfg, ctrl):
             assert plan.status == "fallback"
 
 
+def test_obstacles_prepared_once_plan_every_av_as_before(cfg, ctrl):
+    """``prepare`` once and ``plan(..., prepared=)`` for several AVs gives, for each, the plan of
+    ``plan`` on the obstacles themselves, bit for bit (the world prepares once per step)."""
+    rng = np.random.default_rng(11)
+    for _ in range(30):
+        rects = [random_scenario(cfg, rng)[1], crossing_rect(cfg, float(rng.uniform(-10, -5)), float(rng.uniform(-6, -3)), 1.2)]
+        course = [True, bool(rng.random() < 0.5)]
+        prepared = ctrl.prepare(rects, course)
+        for _ in range(3):
+            ego = random_scenario(cfg, rng)[0]
+            want, got = ctrl.plan(ego, rects, None, (), course), ctrl.plan(ego, (), None, (), None, prepared=prepared)
+            assert (got.status, got.sides, got.state, got.cost) == (want.status, want.sides, want.state, want.cost)
+            for a, b in ((got.x, want.x), (got.v, want.v), (got.a, want.a)):
+                assert np.array_equal(a, b)
+    with pytest.raises(ValueError, match="on_course"):
+        ctrl.prepare(rects, [True])
+
+
 def test_yields_to_a_crossing_pedestrian_and_passes_a_far_one(cfg, ctrl):
     rect = crossing_rect(cfg, 0.0, -4.0, 1.25)
     far = ctrl.plan(EgoState(45.0, 15.0, 0.0), [rect])

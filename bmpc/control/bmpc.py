@@ -35,9 +35,20 @@ import numpy as np
 from bmpc.config import Config
 from bmpc.control.collision import Window, merge, reachable, side_bounds, windows, with_clearance, yield_only
 from bmpc.control.qp import ClarabelQP, DaqpQP, Model, QPInput, QPResult, qp_variant
-from bmpc.control.types import EgoState, Plan, no_reverse, rollout, validate
+from bmpc.control.types import EgoState, Plan, check_obstacles, no_reverse, rollout, validate
 
 MODES = ("side-fixed", "mixed-integer")
+
+
+@dataclasses.dataclass(frozen=True)
+class Prepared:
+    """One step's obstacles as ``BMPC.plan`` uses them (``BMPC.prepare``)."""
+
+    source: tuple[np.ndarray, ...]  # as given (the present-courses re-plan picks from these)
+    obs: list[np.ndarray]  # checked, with the crosswalk clearance
+    row: tuple[bool, ...]  # on_course per obstacle
+    wins: list[Window]  # the windows sides are assigned to (merged in side-fixed mode)
+    n_windows: int  # before merging
 
 
 class BMPC:
@@ -100,19 +111,11 @@ class BMPC:
         )
 
     # -- the controller face --------------------------------------------------------------------
-    def plan(
-        self,
-        ego: EgoState,
-        obstacles: Sequence[np.ndarray] = (),
-        leader: np.ndarray | None = None,
-        pedestrians: Sequence[Sequence[float]] = (),
-        on_course: Sequence[bool] | None = None,
-    ) -> Plan:
-        """``on_course``: per obstacle, is it the pedestrian's present course (``Mode.on_course``)?
-        The options beyond the paper (``mpc.crosswalk_right_of_way``, ``mpc.pass_margin_s``) apply to
-        those only (``bmpc.control.collision``). None: every obstacle."""
-        t0 = time.perf_counter()
-        ego, obs, lead, _ = validate(self.config, ego, obstacles, leader, pedestrians)
+    def prepare(self, obstacles: Sequence[np.ndarray] = (), on_course: Sequence[bool] | None = None) -> Prepared:
+        """The obstacles checked, with their clearance and their windows: what ``plan`` needs of
+        them that does not depend on the AV. A caller planning several AVs around the same
+        obstacles (``bmpc.sim.world``) prepares them once per step and passes ``prepared``."""
+        obs = check_obstacles(self.config.horizon_steps, obstacles)
         row = tuple(on_course) if on_course is not None else (True,) * len(obs)
         if len(row) != len(obs):
             raise ValueError(f"on_course must have one flag per obstacle ({len(obs)}), got {len(row)}")
@@ -121,7 +124,26 @@ class BMPC:
         n_windows = len(wins)
         if self.mode == "side-fixed":
             wins = merge(self.config, obs, wins, self.config.mpc.max_side_combinations)
-        counts = (n_windows, 2 ** len(wins))
+        return Prepared(tuple(obstacles), obs, row, wins, n_windows)
+
+    def plan(
+        self,
+        ego: EgoState,
+        obstacles: Sequence[np.ndarray] = (),
+        leader: np.ndarray | None = None,
+        pedestrians: Sequence[Sequence[float]] = (),
+        on_course: Sequence[bool] | None = None,
+        prepared: Prepared | None = None,
+    ) -> Plan:
+        """``on_course``: per obstacle, is it the pedestrian's present course (``Mode.on_course``)?
+        The options beyond the paper (``mpc.crosswalk_right_of_way``, ``mpc.pass_margin_s``) apply to
+        those only (``bmpc.control.collision``). None: every obstacle. ``prepared``: ``prepare`` of
+        these obstacles (then ``obstacles`` and ``on_course`` are not read)."""
+        t0 = time.perf_counter()
+        ego, _, lead, _ = validate(self.config, ego, (), leader, pedestrians)
+        prep = prepared if prepared is not None else self.prepare(obstacles, on_course)
+        obstacles, obs, row, wins = prep.source, prep.obs, prep.row, prep.wins
+        counts = (prep.n_windows, 2 ** len(wins))
         lead_lo = self.lead_bounds(lead)
         iterations = qps = 0
         for hard in (False, True):

@@ -28,6 +28,7 @@ solves the same problem through ``Problem.solve``; tests check that all three ag
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import clarabel
@@ -337,7 +338,8 @@ class DaqpQP(CompiledQP):
         self._fT, self._hT, self._zpB, self._Psp, self._Qsp = map(sparse, (self._fT, self._hT, zpB, P, self._Q))
         # the four maps of theta stacked: one sparse product per solve (row by row the same sums)
         self._M = sp.csr_array(sp.vstack([self._fT, self._hT, self._zpB, self._Qsp]))
-        self._cuts = np.cumsum([self._fT.shape[0], self._hT.shape[0], self._zpB.shape[0]])
+        cuts = np.cumsum([0, self._fT.shape[0], self._hT.shape[0], self._zpB.shape[0], self._Qsp.shape[0]])
+        self._parts = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(cuts))
         self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
         self._lower = np.full(self._GN.shape[0], -1e30)  # one-sided rows: G N y <= h
         self._solver = daqp.Model()
@@ -349,7 +351,8 @@ class DaqpQP(CompiledQP):
     def solve(self, qp: QPInput) -> QPResult:
         m = self.model
         theta = self.theta(qp)
-        f_t, h_t, zp_t, q_t = np.split(self._M @ theta, self._cuts)
+        mapped = self._M @ theta
+        f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)
         f = self._f0 + f_t
         h = self._h0 + h_t
         try:

@@ -74,7 +74,7 @@ def validate(
     if ego.v < -1e-6:
         raise ValueError(f"ego.v must be >= 0 (speed along the direction of travel), got {ego.v}")
     ego = EgoState(float(ego.x), max(float(ego.v), 0.0), float(ego.a))
-    obs = _obstacles(n, obstacles)
+    obs = check_obstacles(n, obstacles)
     lead = None
     if leader is not None:
         lead = np.asarray(leader, dtype=float)
@@ -91,7 +91,7 @@ def validate(
     return ego, obs, lead, peds
 
 
-def _obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]:
+def check_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]:
     """The obstacles as (n, 4) float arrays, all checked at once; a failure is named by the loop."""
     try:
         stack = np.asarray(obstacles, dtype=float) if len(obstacles) else np.zeros((0, n, 4))

@@ -261,10 +261,13 @@ class World:
         """Every AV's plan, front-most first, each seeing the plan of the AV ahead."""
         plans: dict[int, Plan] = {}
         leader_plan: Plan | None = None
+        shared = {}  # a shared B-MPC prepares the step's obstacles once for every AV
+        if isinstance(self._shared, BMPC) and self.avs:
+            shared["prepared"] = self._shared.prepare(obstacles.rects, obstacles.on_course)
         for av_id, av in self.avs.items():
             ego = EgoState(av.x, av.v, av.a)
             leader = leader_plan.x[1:] if leader_plan is not None else None
-            plan = self.controllers[av_id].plan(ego, obstacles.rects, leader, obstacles.pedestrians, obstacles.on_course)
+            plan = self.controllers[av_id].plan(ego, obstacles.rects, leader, obstacles.pedestrians, obstacles.on_course, **shared)
             braking = av_id in self._emergency
             plan, trigger = emergency.check(self.cfg, ego, plan, obstacles.estimates, braking)
             if trigger is not None and not braking:  # one event per intervention, at its onset
