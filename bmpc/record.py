@@ -41,11 +41,13 @@ returns), not identical bytes.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -281,19 +283,52 @@ def _filled(x0: float, x1: float, y0: float, y1: float) -> tuple[list[float], li
     return [(x0 + x1) / 2, (y0 + y1) / 2], [(x1 - x0) / 2 - r, (y1 - y0) / 2 - r], r
 
 
-def _static_row(entity: str, archetype, **fields) -> Chunk:
+Row = tuple[str, Any]
+"""A static row (no time: Rerun applies it at every time) as (entity, its component columns). Rows
+that are the same in every episode (the map, each AV's and pedestrian's colours and labels) are
+built once per process (their columns cached; each recording gets chunks of its own)."""
+
+
+def _static_row(entity: str, archetype, **fields) -> Row:
     """One static row of ``archetype`` whose instances are the lists in ``fields``."""
     n = len(next(iter(fields.values())))
-    return Chunk.from_columns(entity, [], archetype.columns(**fields).partition([n]))
+    return entity, archetype.columns(**fields).partition([n])
 
 
-def _static(entity: str, archetype, draw_order: float, **fields) -> list[Chunk]:
+def _static(entity: str, archetype, draw_order: float, **fields) -> list[Row]:
     """One static row of ``archetype`` with every instance in ``fields`` (lists of equal length),
     and its draw order (a component of its own row)."""
-    return [_static_row(entity, archetype, **fields), Chunk.from_columns(entity, [], archetype.columns(draw_order=[draw_order]))]
+    return [_static_row(entity, archetype, **fields), (entity, archetype.columns(draw_order=[draw_order]))]
 
 
-def _scene(cfg: Config, frames: list[Frame]) -> list[Chunk]:
+def _chunks_of(rows: tuple[Row, ...] | list[Row]) -> list[Chunk]:
+    return [Chunk.from_columns(entity, [], columns) for entity, columns in rows]
+
+
+@functools.lru_cache(maxsize=4096)
+def _ped_rows(j: int, half_b: float) -> tuple[Row, ...]:
+    """Pedestrian ``j``'s box and estimate: what does not change over time."""
+    box = _static_row(
+        f"{PED_WORLD}/{j}/true", rr.Boxes2D, half_sizes=[[half_b / 2] * 2], radii=[half_b / 2], colors=[PED_COLOR], labels=[f"P{j}"]
+    )
+    return box, _static_row(f"{PED_WORLD}/{j}/estimate", rr.Points2D, radii=[0.12], colors=[(0, 0, 0)])
+
+
+@functools.lru_cache(maxsize=4096)
+def _av_rows(av_id: int) -> tuple[tuple[Row, ...], Row, tuple[Row, ...]]:
+    """AV ``av_id``'s box, its plan's points and its three plot series: colours and labels."""
+    color = av_color(av_id)
+    box = _static_row(f"{AV_BOX}/{av_id}", rr.Boxes2D, colors=[(*color, 255), (*color, 90)], labels=[f"AV {av_id}", ""], radii=[0.12, 0.04])
+    plan = _static_row(f"{AV_BOX}/{av_id}/plan", rr.Points2D, radii=[0.25], colors=[color])
+    lines = tuple(
+        (f"{PLOTS}/{name}/{av_id}", rr.SeriesLines.columns(colors=[color], names=[f"AV {av_id}"]))
+        for name in ("speed", "accel", "solve_time_ms")
+    )
+    return (box,), plan, lines
+
+
+@functools.lru_cache(maxsize=64)
+def _scene(cfg: Config, frames: tuple[Frame, ...]) -> tuple[Row, ...]:
     """The map to scale: sidewalks, road, lane lines, crosswalk stripes, the decision zone of every
     pedestrian's frame, and labels placed apart from each other."""
     road, cw = cfg.road, cfg.road.crosswalk_width / 2
@@ -357,7 +392,7 @@ def _scene(cfg: Config, frames: list[Frame]) -> list[Chunk]:
         radii=[0.01] * len(labels),
         colors=[(20, 20, 20)] * len(labels),
     )
-    return out
+    return tuple(out)
 
 
 def encode(cfg: Config, log: EpisodeLog) -> bytes:
@@ -385,11 +420,13 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     values = {k: [v] for k, v in meta.items()}
     values["schema_version"] = [SCHEMA_VERSION]
     out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[json.dumps(to_dict(cfg), sort_keys=True)])))
-    out += _scene(cfg, [Frame.of(cfg, p.info["side"], p.info["direction"]) for p in log.peds.values()])
+    out += _chunks_of(_scene(cfg, tuple(Frame.of(cfg, p.info["side"], p.info["direction"]) for p in log.peds.values())))
     occluder = json.loads(meta.get("occluder", "[]"))
     if occluder:  # a scenario's parked vehicle (bmpc scenarios)
         c, h = _box(*occluder)
-        out += _static(f"{SCENE}/occluder", rr.Boxes2D, -5.0, centers=[c], half_sizes=[h], colors=[(70, 70, 90)], labels=["parked vehicle"])
+        out += _chunks_of(
+            _static(f"{SCENE}/occluder", rr.Boxes2D, -5.0, centers=[c], half_sizes=[h], colors=[(70, 70, 90)], labels=["parked vehicle"])
+        )
     half_b = cfg.pedestrian.body_size / 2
     for j, ped in log.peds.items():
         t = np.asarray(ped.t)
@@ -400,15 +437,10 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         send(f"{PEDS}/{j}/true", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
         send(f"{PEDS}/{j}/estimate", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
         centers = np.stack([tr["x"], tr["y"]], axis=1)
-        n = len(t)
-        # what does not change over time is one static row (Rerun applies it at every time)
-        out.append(
-            _static_row(
-                f"{PED_WORLD}/{j}/true", rr.Boxes2D, half_sizes=[[half_b / 2] * 2], radii=[half_b / 2], colors=[PED_COLOR], labels=[f"P{j}"]
-            )
-        )
+        box_row, estimate_row = _chunks_of(_ped_rows(j, half_b))  # what does not change over time: one static row each
+        out.append(box_row)
         send(f"{PED_WORLD}/{j}/true", t, rr.Boxes2D.columns(centers=centers))
-        out.append(_static_row(f"{PED_WORLD}/{j}/estimate", rr.Points2D, radii=[0.12], colors=[(0, 0, 0)]))
+        out.append(estimate_row)
         send(f"{PED_WORLD}/{j}/estimate", t, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
         boxes = np.concatenate(ped.boxes) if ped.boxes else np.zeros((0, 4))
         columns = rr.Boxes2D.columns(
@@ -426,23 +458,20 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         n = len(ta)
         c = np.repeat(np.stack([xs, np.full(n, cfg.road.lane_center_y)], axis=1), 2, axis=0)
         h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
-        color = av_color(av_id)
-        out.append(
-            _static_row(
-                f"{AV_BOX}/{av_id}", rr.Boxes2D, colors=[(*color, 255), (*color, 90)], labels=[f"AV {av_id}", ""], radii=[0.12, 0.04]
-            )
-        )
+        box_rows, plan_row, line_rows = _av_rows(av_id)
+        out += _chunks_of(box_rows)
         send(f"{AV_BOX}/{av_id}", ta, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
         if track.plan_x:
             px = np.concatenate(track.plan_x)
             plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
-            out.append(_static_row(f"{AV_BOX}/{av_id}/plan", rr.Points2D, radii=[0.25], colors=[color]))
+            out += _chunks_of([plan_row])
             send(f"{AV_BOX}/{av_id}/plan", ta, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
         fields = _av_values(track)
         send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields))
-        for name, series in (("speed", fields["v"]), ("accel", fields["a"]), ("solve_time_ms", fields["solve_time_s"] * 1e3)):
-            send(f"{PLOTS}/{name}/{av_id}", ta, rr.Scalars.columns(scalars=series))
-            out.append(Chunk.from_columns(f"{PLOTS}/{name}/{av_id}", [], rr.SeriesLines.columns(colors=[color], names=[f"AV {av_id}"])))
+        series = (fields["v"], fields["a"], fields["solve_time_s"] * 1e3)
+        for (entity, line), values in zip(line_rows, series, strict=True):
+            send(entity, ta, rr.Scalars.columns(scalars=values))
+            out += _chunks_of([(entity, line)])
     for kind in EVENT_KINDS:
         evs = [e for e in log.events if e.kind == kind]
         if not evs:
