@@ -133,8 +133,12 @@ def rollout(cfg: Config, ego: EgoState, accels: np.ndarray) -> tuple[np.ndarray,
     (``no_reverse``) takes over."""
     n, dt = cfg.horizon_steps, cfg.dt
     a = np.array(accels, dtype=float)
-    v = np.cumsum(np.r_[ego.v, dt * a])
-    x = np.cumsum(np.r_[ego.x, -(dt * v[:-1])])
+    v, x = np.empty(n + 1), np.empty(n + 1)
+    v[0], x[0] = ego.v, ego.x
+    np.multiply(dt, a, out=v[1:])
+    np.cumsum(v, out=v)
+    np.multiply(-dt, v[:-1], out=x[1:])  # -(dt v), exactly
+    np.cumsum(x, out=x)
     bad = np.flatnonzero((a < -v[:-1] / dt) | (v[1:] < 0.0))
     for k in range(int(bad[0]) if len(bad) else n, n):
         a[k] = no_reverse(v[k], a[k], dt)
