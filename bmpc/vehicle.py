@@ -54,13 +54,28 @@ def _relative(cfg: Config, av_x, ped_x, ped_y) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(av_x, float) - ped_x, np.asarray(ped_y, float) - cfg.road.lane_center_y
 
 
+SWEPT_MARGIN = 1e-3  # [m] pairs this much clear of touching at both ends of a step skip the exact test (both say apart)
+
+
 def swept_overlap(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.ndarray:
     """Do the footprints touch at any moment of a step in which the AV moves from ``av_x0`` to
     ``av_x1`` and the pedestrian from ``ped0`` to ``ped1`` (both linearly)? Exact: the moments
-    inside the x band and inside the y band are two intervals of the step; they must meet."""
+    inside the x band and inside the y band are two intervals of the step; they must meet. When
+    every pair stays ``SWEPT_MARGIN`` clear on one axis at both ends (most steps), they cannot."""
     veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2
     dx0, dy0 = _relative(cfg, av_x0, *ped0)
     dx1, dy1 = _relative(cfg, av_x1, *ped1)
+    hx, hy = veh.length / 2 + half_b + SWEPT_MARGIN, veh.width / 2 + half_b + SWEPT_MARGIN
+    apart_x = (np.minimum(np.abs(dx0), np.abs(dx1)) > hx) & (np.sign(dx0) == np.sign(dx1))
+    apart_y = (np.minimum(np.abs(dy0), np.abs(dy1)) > hy) & (np.sign(dy0) == np.sign(dy1))
+    if (apart_x | apart_y).all():
+        return np.zeros(np.shape(dx0), bool)
+    return _swept_intervals(cfg, dx0, dx1, dy0, dy1)
+
+
+def _swept_intervals(cfg: Config, dx0, dx1, dy0, dy1) -> np.ndarray:
+    """``swept_overlap`` from the relative positions at both ends, by the two bands' intervals."""
+    veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2
     lo, hi = np.zeros(np.shape(dx0)), np.ones(np.shape(dx0))
     for d0, d1, half in ((dx0, dx1, veh.length / 2 + half_b), (dy0, dy1, veh.width / 2 + half_b)):
         rate = d1 - d0

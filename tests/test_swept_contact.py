@@ -43,6 +43,38 @@ def test_the_swept_distance_is_the_minimum_over_the_step(x0, x1, px0, px1, py0, 
     assert bool(swept_overlap(CFG, x0, x1, (px0, py0), (px1, py1))) >= touched
 
 
+@settings(max_examples=500, deadline=None)
+@given(
+    x0=st.floats(-30, 30),
+    dx=st.floats(-3, 3),
+    px0=st.floats(-3, 3),
+    px1=st.floats(-3, 3),
+    py0=st.floats(-6, 6),
+    py1=st.floats(-6, 6),
+    nudge=st.sampled_from([0.0, 1e-12, -1e-12, 1e-4, -1e-4]),
+)
+def test_the_shortcut_for_pairs_clearly_apart_agrees_with_the_intervals(x0, dx, px0, px1, py0, py1, nudge):
+    """``swept_overlap``'s shortcut (every pair clear on one axis at both ends) never answers
+    otherwise than the exact intervals, also with the pair placed at the bands' edges."""
+    from bmpc.vehicle import _relative, _swept_intervals
+
+    hx = CFG.vehicle.length / 2 + CFG.pedestrian.body_size / 2
+    edge = x0 if nudge == 0.0 else px0 + hx + nudge  # the AV's rear at the edge of touching
+    for a0 in (x0, edge):
+        a1 = a0 + dx
+        dx0, dy0 = _relative(CFG, a0, px0, py0)
+        dx1, dy1 = _relative(CFG, a1, px1, py1)
+        assert bool(swept_overlap(CFG, a0, a1, (px0, py0), (px1, py1))) == bool(_swept_intervals(CFG, dx0, dx1, dy0, dy1))
+    many = swept_overlap(
+        CFG,
+        np.array([x0, 60.0]),
+        np.array([x0 + dx, 59.0]),
+        (np.array([px0, 0.0]), np.array([py0, 0.0])),
+        (np.array([px1, 0.0]), np.array([py1, 0.0])),
+    )
+    assert bool(many[0]) == bool(swept_overlap(CFG, x0, x0 + dx, (px0, py0), (px1, py1))) and not many[1]
+
+
 def test_stepwise_distance_links_each_avs_steps_only():
     dt = CFG.dt
     av = np.array([0, 0, 1, 1])
