@@ -32,7 +32,7 @@ import numpy as np
 from bmpc.config import Config
 from bmpc.control import BMPC, BaselineFSM, EgoState, Plan
 from bmpc.control.handbuilt import ClarabelFloor, HandBuiltQP
-from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.gap_probability import Acceptance
 from bmpc.sim.episode import run_episode
 
 CLASSES = ("free", "active", "hard")
@@ -86,7 +86,7 @@ def _floor_qps(ctrl: BMPC, step: Step):
             return
 
 
-def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_samples: int = 30, progress=None) -> dict:
+def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_samples: int = 30, progress=None) -> dict:
     ctrl = BMPC(cfg)
     capture = Capture()
     for i in range(n):
@@ -157,7 +157,7 @@ def run_bench(cfg: Config, model: GapModel, n: int = 20, seed: int = 0, mi_sampl
     }
 
 
-def run_crowd_bench(cfg: Config, model: GapModel, pedestrians: tuple[int, ...], n: int = 10, seed: int = 0, progress=None) -> dict:
+def run_crowd_bench(cfg: Config, model: Acceptance, pedestrians: tuple[int, ...], n: int = 10, seed: int = 0, progress=None) -> dict:
     """``bmpc bench --pedestrians K,...``: B-MPC's cost per control step with K pedestrians per episode.
 
     For each K, the B-MPC steps of ``bmpc simulate --seed SEED --n N --set sim.pedestrians=K`` are

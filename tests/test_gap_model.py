@@ -36,6 +36,30 @@ def test_round_trip(model, tmp_path, dataset):
     np.testing.assert_allclose(again.p_accept(X), model.p_accept(X))
 
 
+def test_the_workers_arrays_give_the_same_probabilities_and_bad_ones_are_refused(model, dataset):
+    """What the simulation's workers get (``GapProbability.to_arrays``) evaluates bit for bit as the
+    model; a worker imports neither scikit-learn nor skops; a broken dict is refused by name."""
+    import subprocess
+    import sys
+
+    from bmpc.pedestrian.gap_probability import GapProbability
+
+    X = dataset[1].to_pandas()[list(FEATURES)].to_numpy()[:500]
+    again = GapProbability.from_arrays(model.probability.to_arrays())
+    assert np.array_equal(again.p_accept(X), model.p_accept(X))
+    code = "import sys, bmpc.sim.runner, bmpc.sim.episode, bmpc.record; print(sorted({'sklearn', 'skops'} & set(sys.modules)))"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "[]"
+    arrays = model.probability.to_arrays()
+    for broken, words in (
+        ({k: v for k, v in arrays.items() if k != "dual"}, "missing dual"),
+        ({**arrays, "kernel": np.asarray("poly")}, "kernel"),
+        ({**arrays, "scale": np.ones(3)}, "inconsistent shapes"),
+        ({**arrays, "gamma": np.asarray(np.nan)}, "NaN"),
+    ):
+        with pytest.raises(InputError, match=words):
+            GapProbability.from_arrays(broken, "the model")
+
+
 def test_foreign_and_tampered_files_are_refused(tmp_path):
     other = tmp_path / "lr.skops"
     sio.dump(LogisticRegression().fit(np.eye(2), [0, 1]), other)

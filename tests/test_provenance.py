@@ -85,10 +85,10 @@ def _baseline_recording(model_file: Path, seed: int, index: int = 99) -> bytes:
     """Baseline episode ``index``'s recording, made as a worker makes it (no cluster: quicker);
     it belongs at recordings/baseline/ped-<index>.rrd."""
     from bmpc.config import Config, to_dict
-    from bmpc.sim.runner import run_task
+    from bmpc.sim.runner import run_task, worker_model
 
     sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
-    res = run_task(to_dict(Config()), model_file.read_bytes(), "baseline", seed, index, {"model_sha256": sha})
+    res = run_task(to_dict(Config()), worker_model(model_file), "baseline", seed, index, {"model_sha256": sha})
     return res["rrd"]
 
 

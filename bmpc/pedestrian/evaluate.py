@@ -16,7 +16,7 @@ import pandas as pd
 
 from bmpc.config import Config
 from bmpc.errors import InputError
-from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.gap_probability import Acceptance
 from bmpc.pedestrian.predictor import ConstantVelocityPredictor, Predictor
 from bmpc.pedestrian.states import State
 
@@ -27,7 +27,7 @@ def _inside(rect: np.ndarray, p: np.ndarray) -> bool:
     return bool(rect[0] <= p[0] <= rect[1] and rect[2] <= p[1] <= rect[3])
 
 
-def evaluate_sessions(cfg: Config, model: GapModel, traj: pd.DataFrame, rng: np.random.Generator) -> tuple[pd.DataFrame, list[float]]:
+def evaluate_sessions(cfg: Config, model: Acceptance, traj: pd.DataFrame, rng: np.random.Generator) -> tuple[pd.DataFrame, list[float]]:
     """Per (session, horizon, predictor) sums; also the wall time of every hybrid ``update`` [s]."""
     if cfg.horizon_s + 1e-9 < max(HORIZONS_S):
         raise InputError(

@@ -9,7 +9,8 @@ groups is never seen in training and gives ``metrics.json``.
 Saved with skops; loading trusts only the fixed type list ``TRUSTED_TYPES`` below and checks the
 loaded object's type, so a tampered or foreign file is refused.
 
-``GapModel.p_accept`` evaluates the fitted SVC and sigmoid in vectorized NumPy (a test checks it
+``GapModel.p_accept`` evaluates the fitted SVC and sigmoid in vectorized NumPy
+(``GapModel.probability``, a ``bmpc.pedestrian.gap_probability.GapProbability``; a test checks it
 against ``predict_proba``): a single call costs microseconds instead of ~0.7 ms, which is what lets
 the predictor look at every gap that may start within its 5 s horizon at every step.
 """
@@ -33,6 +34,7 @@ from sklearn.svm import SVC
 from bmpc.errors import InputError
 from bmpc.io import atomic_path
 from bmpc.pedestrian.features import FEATURES
+from bmpc.pedestrian.gap_probability import KERNELS, GapProbability
 
 MODEL_FILE = "gap_acceptance.skops"
 METRICS_FILE = "metrics.json"
@@ -73,31 +75,32 @@ class GapModel:
         pipe: Pipeline = cal.estimator
         scaler: StandardScaler = pipe.named_steps["scale"]
         svc: SVC = pipe.named_steps["svc"]
-        self._mean = np.asarray(scaler.mean_, dtype=float)
-        self._scale = np.asarray(scaler.scale_, dtype=float)
-        self._kernel = svc.kernel
-        self._sv = np.asarray(svc.support_vectors_, dtype=float)
-        self._sv_sq = np.einsum("ij,ij->i", self._sv, self._sv)
-        self._dual = np.asarray(svc.dual_coef_, dtype=float).ravel()
-        self._b = float(svc.intercept_[0])
-        self._gamma = float(svc._gamma)
-        self._coef = np.asarray(svc.coef_, dtype=float).ravel() if svc.kernel == "linear" else None
-        calibrator = cal.calibrators[0]
-        self._a, self._c = float(calibrator.a_), float(calibrator.b_)
         # SVC's positive class is classes_[1]; the decision function is positive for it.
         if list(svc.classes_) != [False, True] and list(svc.classes_) != [0, 1]:
             raise InputError("gap model: classes must be (rejected, accepted)")
+        if svc.kernel not in KERNELS:
+            raise InputError(f"gap model: kernel must be one of {KERNELS}, got {svc.kernel!r}")
+        linear = svc.kernel == "linear"
+        calibrator = cal.calibrators[0]
+        self.probability = GapProbability(
+            mean=np.asarray(scaler.mean_, dtype=float),
+            scale=np.asarray(scaler.scale_, dtype=float),
+            kernel=svc.kernel,
+            support_vectors=np.zeros((0, len(scaler.mean_))) if linear else np.asarray(svc.support_vectors_, dtype=float),
+            dual=np.zeros(0) if linear else np.asarray(svc.dual_coef_, dtype=float).ravel(),
+            coef=np.asarray(svc.coef_, dtype=float).ravel() if linear else np.zeros(0),
+            intercept=float(svc.intercept_[0]),
+            gamma=float(svc._gamma),
+            a=float(calibrator.a_),
+            c=float(calibrator.b_),
+        )
 
     def decision_function(self, features: np.ndarray) -> np.ndarray:
-        z = (np.atleast_2d(features) - self._mean) / self._scale
-        if self._coef is not None:
-            return z @ self._coef + self._b
-        d2 = self._sv_sq[None, :] - 2.0 * z @ self._sv.T + np.einsum("ij,ij->i", z, z)[:, None]
-        return np.exp(-self._gamma * np.maximum(d2, 0.0)) @ self._dual + self._b
+        return self.probability.decision_function(features)
 
     def p_accept(self, features: np.ndarray) -> np.ndarray:
         """P(gap accepted) for features of shape (n, 5) or (5,) in ``FEATURES`` order."""
-        return 1.0 / (1.0 + np.exp(self._a * self.decision_function(features) + self._c))
+        return self.probability.p_accept(features)
 
 
 def _reliability(y: np.ndarray, p: np.ndarray, bins: int = 10) -> list[dict[str, float]]:

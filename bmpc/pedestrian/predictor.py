@@ -65,7 +65,7 @@ from bmpc.config import Config
 from bmpc.config import Predictor as PredictorConfig
 from bmpc.frame import Frame
 from bmpc.pedestrian.features import SpeedWindow, feature_vector
-from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.gap_probability import Acceptance
 from bmpc.pedestrian.gaps import GapTracker, gap_duration
 from bmpc.pedestrian.states import State
 
@@ -239,7 +239,7 @@ class Predictor:
 
     ``frame``: the pedestrian's frame; None (default) infers it from the first observation."""
 
-    def __init__(self, cfg: Config, model: GapModel | None, frame: Frame | None = None) -> None:
+    def __init__(self, cfg: Config, model: Acceptance | None, frame: Frame | None = None) -> None:
         self.cfg = cfg
         self.model = model
         self.frame = frame

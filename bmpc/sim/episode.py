@@ -8,7 +8,7 @@ import time
 from bmpc.config import Config
 from bmpc.control import BMPC
 from bmpc.controllers import CONTROLLERS
-from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.gap_probability import Acceptance
 from bmpc.record import EpisodeLog
 from bmpc.sim.world import Probe, Traffic, Walker, World
 
@@ -17,7 +17,7 @@ __all__ = ["CONTROLLERS", "Probe", "World", "run_episode"]
 
 def run_episode(
     cfg: Config,
-    model: GapModel,
+    model: Acceptance,
     controller: str,
     seed: int,
     index: int,

@@ -46,27 +46,41 @@ IN_FLIGHT_PER_WORKER = 4  # episodes submitted ahead per worker: memory stays fl
 _WORKER_STATE: dict[tuple[str, str], tuple] = {}
 
 
-def _worker_state(cfg_data: dict, model_bytes: bytes):
+def _worker_state(cfg_data: dict, model: dict):
     from bmpc.control import BMPC
-    from bmpc.pedestrian.gap_model import load_model_bytes
+    from bmpc.pedestrian.gap_probability import GapProbability
 
     cfg = from_dict(cfg_data)
-    key = (config_hash(cfg), hashlib.sha256(model_bytes).hexdigest())
+    key = (config_hash(cfg), str(model[MODEL_DIGEST]))
     if key not in _WORKER_STATE:
         _WORKER_STATE.clear()
-        _WORKER_STATE[key] = (cfg, load_model_bytes(model_bytes), BMPC(cfg))
+        _WORKER_STATE[key] = (cfg, GapProbability.from_arrays(model), BMPC(cfg))
     return _WORKER_STATE[key]
 
 
-def run_task(cfg_data: dict, model_bytes: bytes, controller: str, seed: int, index: int, provenance: dict | None = None) -> dict:
+MODEL_DIGEST = "sha256"  # the model file's, beside its arrays in what the workers get
+
+
+def worker_model(model_path: Path) -> dict:
+    """What a worker needs of the gap model file: its probability's plain arrays
+    (``GapProbability.to_arrays``) and the file's sha256 (a worker imports neither scikit-learn
+    nor skops). The file is loaded, and so checked, here."""
+    from bmpc.pedestrian.gap_model import load_model
+
+    arrays = load_model(model_path).probability.to_arrays()
+    return {**arrays, MODEL_DIGEST: hashlib.sha256(Path(model_path).read_bytes()).hexdigest()}
+
+
+def run_task(cfg_data: dict, model: dict, controller: str, seed: int, index: int, provenance: dict | None = None) -> dict:
     """One episode on a worker: its recording's bytes and a few numbers for the progress bar.
 
-    ``provenance`` (model sha256, git revision, dirty flag) goes into the recording's metadata."""
+    ``model``: ``worker_model``'s dict. ``provenance`` (model sha256, git revision, dirty flag)
+    goes into the recording's metadata."""
     from bmpc import record
     from bmpc.sim.episode import run_episode
 
-    cfg, model, bmpc = _worker_state(cfg_data, model_bytes)
-    log = run_episode(cfg, model, controller, seed, index, bmpc)
+    cfg, gap_model, bmpc = _worker_state(cfg_data, model)
+    log = run_episode(cfg, gap_model, controller, seed, index, bmpc)
     log.meta.update(provenance or {})
     t0 = time.perf_counter()
     data = record.encode(cfg, log)
@@ -235,13 +249,13 @@ def _local_cluster(workers: int, dashboard: bool):
 SYNCHRONOUS = "synchronous"  # simulate(scheduler=...): in this process, no cluster
 
 
-def _submitted(client, cfg_data: dict, model_bytes: bytes, todo: Iterator, seed: int, provenance: dict) -> Iterator[dict]:
+def _submitted(client, cfg_data: dict, model: dict, todo: Iterator, seed: int, provenance: dict) -> Iterator[dict]:
     """The episodes of ``todo`` run on ``client``'s workers, as they finish: at most
     IN_FLIGHT_PER_WORKER per worker in flight (a lazy ``todo`` of any length, flat memory); closed
     early (an error, Ctrl-C), it cancels what is still in flight."""
     from distributed import as_completed
 
-    model_future = client.scatter(model_bytes, broadcast=True)
+    model_future = client.scatter(model, broadcast=True)
     live: set = set()  # submitted, not yet handed out
 
     def submit(c: str, i: int):
@@ -275,22 +289,19 @@ def validate_run(
     resume: bool,
     scheduler: str | None = None,
     seed: int | None = None,
-) -> bytes:
-    """Check every input before anything is written; returns the model file's bytes."""
-    from bmpc.pedestrian.gap_model import load_model
-
+) -> dict:
+    """Check every input before anything is written; returns ``worker_model`` of the model file."""
     if n < 1:
         raise InputError(f"--n must be at least 1, got {n}")
     if not 1 <= workers <= MAX_WORKERS:
         raise InputError(f"--workers must be between 1 and {MAX_WORKERS}, got {workers}")
     check(controllers)
-    load_model(model_path)  # a clear error for a missing or foreign model
-    model_bytes = Path(model_path).read_bytes()
-    check_run_dir(Path(run_dir), cfg, resume, seed, hashlib.sha256(model_bytes).hexdigest())
+    model = worker_model(model_path)  # a clear error for a missing or foreign model
+    check_run_dir(Path(run_dir), cfg, resume, seed, str(model[MODEL_DIGEST]))
     if scheduler is not None and scheduler != SYNCHRONOUS:
         with dask_client(workers, scheduler):
             pass
-    return model_bytes
+    return model
 
 
 def simulate(
@@ -315,7 +326,7 @@ def simulate(
     "synchronous"`` (Dask's name for it) runs every episode in this process, one after the other,
     with no cluster at all (a notebook, a debugger): the same recordings."""
     serial = scheduler == SYNCHRONOUS and client is None
-    model_bytes = validate_run(cfg, model_path, run_dir, n, controllers, workers, resume, seed=seed)  # scheduler: checked on connect
+    model = validate_run(cfg, model_path, run_dir, n, controllers, workers, resume, seed=seed)  # scheduler: checked on connect
     run_dir = Path(run_dir)
     stats = RunStats()
     t0 = time.perf_counter()
@@ -328,7 +339,7 @@ def simulate(
         todo = ((c, i) for i in range(n) for c in controllers if i not in done_before[c])  # lazily: --n may be huge
         stats.skipped = n * len(controllers) - total
         revision, dirty = git_revision()
-        provenance = {"model_sha256": hashlib.sha256(model_bytes).hexdigest(), "git_revision": revision, "git_dirty": dirty}
+        provenance = {"model_sha256": str(model[MODEL_DIGEST]), "git_revision": revision, "git_dirty": dirty}
         manifest = {
             "config": to_dict(cfg),
             "config_hash": config_hash(cfg),
@@ -357,9 +368,9 @@ def simulate(
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
         cfg_data = to_dict(cfg)
         tasks = (
-            (run_task(cfg_data, model_bytes, c, seed, i, provenance) for c, i in todo)
+            (run_task(cfg_data, model, c, seed, i, provenance) for c, i in todo)
             if serial
-            else _submitted(client, cfg_data, model_bytes, todo, seed, provenance)
+            else _submitted(client, cfg_data, model, todo, seed, provenance)
         )
         try:
             for res in tasks:

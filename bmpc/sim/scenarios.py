@@ -23,7 +23,7 @@ from bmpc.control import BMPC
 from bmpc.controllers import REGISTRY, build
 from bmpc.errors import InputError
 from bmpc.io import staged_folder, write_bytes_atomic
-from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.gap_probability import Acceptance
 from bmpc.record import EpisodeLog
 from bmpc.scenario.pedestrian import ScenarioPedestrian, line_of_sight
 from bmpc.scenario.spec import INDEX_FILE, LIBRARY_COPY, Run
@@ -44,7 +44,9 @@ def av_spawns(run: Run) -> list[Spawn]:
     return [Spawn(xi, v) for xi in reversed(xs)]
 
 
-def run_one(base: Config, model: GapModel, run: Run, controller: str, seed: int = 0, bmpc: BMPC | None = None) -> tuple[Config, EpisodeLog]:
+def run_one(
+    base: Config, model: Acceptance, run: Run, controller: str, seed: int = 0, bmpc: BMPC | None = None
+) -> tuple[Config, EpisodeLog]:
     cfg = run.scenario.config(base, run.speed_kmh)
     spawns = av_spawns(run)
     under_test = spawns[-1]
@@ -69,7 +71,7 @@ def run_one(base: Config, model: GapModel, run: Run, controller: str, seed: int 
 
 def run_library(
     base: Config,
-    model: GapModel,
+    model: Acceptance,
     runs: list[Run],
     controllers: tuple[str, ...],
     out_dir: Path,

@@ -49,7 +49,7 @@ from bmpc.control.types import Controller
 from bmpc.controllers import CONTROLLERS, REGISTRY, build
 from bmpc.frame import Frame
 from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
-from bmpc.pedestrian.gap_model import GapModel
+from bmpc.pedestrian.gap_probability import Acceptance
 from bmpc.pedestrian.predictor import Prediction, Predictor
 from bmpc.record import PREDICTION_STRIDE, AVTrack, EpisodeLog, Event, PedTrack
 from bmpc.seeding import pedestrian_streams, streams
@@ -100,7 +100,7 @@ class Walker:
 
 def walker(
     cfg: Config,
-    model: GapModel,
+    model: Acceptance,
     j: int,
     arrival: float,
     truth: TruePedestrian,
@@ -119,7 +119,7 @@ def walker(
     return Walker(j, arrival, truth, Predictor(cfg, model, fr if frame_seen else None), measurement, PedTrack(info), visible)
 
 
-def place_pedestrians(cfg: Config, model: GapModel, seed: int, index: int) -> list[Walker]:
+def place_pedestrians(cfg: Config, model: Acceptance, seed: int, index: int) -> list[Walker]:
     """Every pedestrian of episode ``index``, in order of their id (see the module docstring)."""
     out = []
     for j in range(cfg.sim.pedestrians):
@@ -164,7 +164,7 @@ class World:
     def __init__(
         self,
         cfg: Config,
-        model: GapModel,
+        model: Acceptance,
         controller: str,
         seed: int,
         index: int,

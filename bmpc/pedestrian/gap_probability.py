@@ -1,0 +1,87 @@
+"""P(gap accepted) of a fitted gap model, in NumPy alone: what the predictor evaluates.
+
+The gap model (``bmpc.pedestrian.gap_model``: scikit-learn's SVC with Platt scaling, saved with
+skops) is fitted and loaded once; its fitted numbers (the scaler's mean and scale, the support
+vectors and dual coefficients or the linear weights, the intercept, gamma, the sigmoid's a and b)
+are all the predictor needs. ``GapProbability`` holds them as plain arrays, evaluates the SVC's
+decision function and the sigmoid exactly as before (the same arithmetic: a test checks it
+against ``predict_proba``), and travels to the simulation's workers as a dict of arrays
+(``to_arrays`` / ``from_arrays``, types and shapes checked), so that a worker imports neither
+scikit-learn nor skops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from bmpc.errors import InputError
+
+KERNELS = ("rbf", "linear")
+
+
+class Acceptance(Protocol):
+    """What the predictor asks of a gap model."""
+
+    def p_accept(self, features: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class GapProbability:
+    """A fitted SVC with Platt scaling as arrays (``kernel`` "rbf" or "linear")."""
+
+    mean: np.ndarray  # (5,) the scaler's
+    scale: np.ndarray  # (5,)
+    kernel: str
+    support_vectors: np.ndarray  # (n_sv, 5) (rbf; empty for linear)
+    dual: np.ndarray  # (n_sv,)
+    coef: np.ndarray  # (5,) (linear; empty for rbf)
+    intercept: float
+    gamma: float
+    a: float  # sigmoid: p = 1 / (1 + exp(a d + c))
+    c: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_sv_sq", np.einsum("ij,ij->i", self.support_vectors, self.support_vectors))
+
+    def decision_function(self, features: np.ndarray) -> np.ndarray:
+        z = (np.atleast_2d(features) - self.mean) / self.scale
+        if self.kernel == "linear":
+            return z @ self.coef + self.intercept
+        sv = self.support_vectors
+        d2 = self._sv_sq[None, :] - 2.0 * z @ sv.T + np.einsum("ij,ij->i", z, z)[:, None]  # type: ignore[attr-defined]
+        return np.exp(-self.gamma * np.maximum(d2, 0.0)) @ self.dual + self.intercept
+
+    def p_accept(self, features: np.ndarray) -> np.ndarray:
+        """P(gap accepted) for features of shape (n, 5) or (5,) in ``FEATURES`` order."""
+        return 1.0 / (1.0 + np.exp(self.a * self.decision_function(features) + self.c))
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Plain arrays (strings and floats as 0-d arrays), for ``from_arrays``."""
+        out = {k: np.asarray(getattr(self, k)) for k in ARRAY_FIELDS}
+        out["kernel"] = np.asarray(self.kernel)
+        return out
+
+    @classmethod
+    def from_arrays(cls, data: dict[str, np.ndarray], name: str = "gap model") -> GapProbability:
+        """The inverse of ``to_arrays``; anything else is an InputError naming ``name``."""
+        missing = [k for k in (*ARRAY_FIELDS, "kernel") if k not in data]
+        if missing:
+            raise InputError(f"{name}: missing {', '.join(missing)}")
+        kernel = str(np.asarray(data["kernel"]))
+        if kernel not in KERNELS:
+            raise InputError(f"{name}: kernel must be one of {KERNELS}, got {kernel!r}")
+        f = {k: np.asarray(data[k], dtype=float) for k in ARRAY_FIELDS}
+        n_feat = f["mean"].shape
+        sv = f["support_vectors"].reshape(-1, n_feat[0]) if f["support_vectors"].size else np.zeros((0, n_feat[0]))
+        if f["scale"].shape != n_feat or len(sv) != f["dual"].size or (kernel == "linear" and f["coef"].shape != n_feat):
+            raise InputError(f"{name}: inconsistent shapes")
+        if not all(np.isfinite(v).all() for v in f.values()):
+            raise InputError(f"{name}: NaN or infinite values")
+        scalars = {k: float(f[k]) for k in ("intercept", "gamma", "a", "c")}
+        return cls(f["mean"], f["scale"], kernel, sv, f["dual"].ravel(), f["coef"].ravel(), **scalars)
+
+
+ARRAY_FIELDS = ("mean", "scale", "support_vectors", "dual", "coef", "intercept", "gamma", "a", "c")
