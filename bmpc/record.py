@@ -301,8 +301,13 @@ def _static(entity: str, archetype, draw_order: float, **fields) -> list[Row]:
     return [_static_row(entity, archetype, **fields), (entity, archetype.columns(draw_order=[draw_order]))]
 
 
+def _chunk(row: Row) -> Chunk:
+    """A chunk of its own for a (cached) static row."""
+    return Chunk.from_columns(row[0], [], row[1])
+
+
 def _chunks_of(rows: tuple[Row, ...] | list[Row]) -> list[Chunk]:
-    return [Chunk.from_columns(entity, [], columns) for entity, columns in rows]
+    return [_chunk(row) for row in rows]
 
 
 @functools.lru_cache(maxsize=4096)
@@ -315,7 +320,7 @@ def _ped_rows(j: int, half_b: float) -> tuple[Row, ...]:
 
 
 @functools.lru_cache(maxsize=4096)
-def _av_rows(av_id: int) -> tuple[tuple[Row, ...], Row, tuple[Row, ...]]:
+def _av_rows(av_id: int) -> tuple[Row, Row, tuple[Row, ...]]:
     """AV ``av_id``'s box, its plan's points and its three plot series: colours and labels."""
     color = av_color(av_id)
     box = _static_row(f"{AV_BOX}/{av_id}", rr.Boxes2D, colors=[(*color, 255), (*color, 90)], labels=[f"AV {av_id}", ""], radii=[0.12, 0.04])
@@ -324,7 +329,7 @@ def _av_rows(av_id: int) -> tuple[tuple[Row, ...], Row, tuple[Row, ...]]:
         (f"{PLOTS}/{name}/{av_id}", rr.SeriesLines.columns(colors=[color], names=[f"AV {av_id}"]))
         for name in ("speed", "accel", "solve_time_ms")
     )
-    return (box,), plan, lines
+    return box, plan, lines
 
 
 @functools.lru_cache(maxsize=64)
@@ -458,20 +463,20 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         n = len(ta)
         c = np.repeat(np.stack([xs, np.full(n, cfg.road.lane_center_y)], axis=1), 2, axis=0)
         h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
-        box_rows, plan_row, line_rows = _av_rows(av_id)
-        out += _chunks_of(box_rows)
+        box_row, plan_row, line_rows = _av_rows(av_id)
+        out.append(_chunk(box_row))
         send(f"{AV_BOX}/{av_id}", ta, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
         if track.plan_x:
             px = np.concatenate(track.plan_x)
             plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
-            out += _chunks_of([plan_row])
+            out.append(_chunk(plan_row))
             send(f"{AV_BOX}/{av_id}/plan", ta, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
         fields = _av_values(track)
         send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields))
         series = (fields["v"], fields["a"], fields["solve_time_s"] * 1e3)
-        for (entity, line), values in zip(line_rows, series, strict=True):
-            send(entity, ta, rr.Scalars.columns(scalars=values))
-            out += _chunks_of([(entity, line)])
+        for line_row, values in zip(line_rows, series, strict=True):
+            send(line_row[0], ta, rr.Scalars.columns(scalars=values))
+            out.append(_chunk(line_row))
     for kind in EVENT_KINDS:
         evs = [e for e in log.events if e.kind == kind]
         if not evs:

@@ -258,10 +258,16 @@ def save_model(model: GapModel, path: Path) -> None:
 
 def load_model(path: Path) -> GapModel:
     """Load a model saved by ``save_model``; anything else is an InputError naming the file."""
+    return load_model_file(path)[0]
+
+
+def load_model_file(path: Path) -> tuple[GapModel, bytes]:
+    """``load_model`` and the file's bytes, read once (for its digest)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: model not found; run `bmpc train-ped` first")
-    return load_model_bytes(path.read_bytes(), str(path))
+    data = path.read_bytes()
+    return load_model_bytes(data, str(path)), data
 
 
 def load_model_bytes(data: bytes, name: str = "model") -> GapModel:

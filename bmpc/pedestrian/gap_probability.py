@@ -12,7 +12,7 @@ scikit-learn nor skops.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -42,16 +42,17 @@ class GapProbability:
     gamma: float
     a: float  # sigmoid: p = 1 / (1 + exp(a d + c))
     c: float
+    sv_sq: np.ndarray = field(init=False, repr=False)  # squared norm of each support vector
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_sv_sq", np.einsum("ij,ij->i", self.support_vectors, self.support_vectors))
+        object.__setattr__(self, "sv_sq", np.einsum("ij,ij->i", self.support_vectors, self.support_vectors))  # frozen: set once
 
     def decision_function(self, features: np.ndarray) -> np.ndarray:
         z = (np.atleast_2d(features) - self.mean) / self.scale
         if self.kernel == "linear":
             return z @ self.coef + self.intercept
         sv = self.support_vectors
-        d2 = self._sv_sq[None, :] - 2.0 * z @ sv.T + np.einsum("ij,ij->i", z, z)[:, None]  # type: ignore[attr-defined]
+        d2 = self.sv_sq[None, :] - 2.0 * z @ sv.T + np.einsum("ij,ij->i", z, z)[:, None]
         return np.exp(-self.gamma * np.maximum(d2, 0.0)) @ self.dual + self.intercept
 
     def p_accept(self, features: np.ndarray) -> np.ndarray:

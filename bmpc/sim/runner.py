@@ -65,10 +65,10 @@ def worker_model(model_path: Path) -> dict:
     """What a worker needs of the gap model file: its probability's plain arrays
     (``GapProbability.to_arrays``) and the file's sha256 (a worker imports neither scikit-learn
     nor skops). The file is loaded, and so checked, here."""
-    from bmpc.pedestrian.gap_model import load_model
+    from bmpc.pedestrian.gap_model import load_model_file
 
-    arrays = load_model(model_path).probability.to_arrays()
-    return {**arrays, MODEL_DIGEST: hashlib.sha256(Path(model_path).read_bytes()).hexdigest()}
+    model, data = load_model_file(model_path)
+    return {**model.probability.to_arrays(), MODEL_DIGEST: hashlib.sha256(data).hexdigest()}
 
 
 def run_task(cfg_data: dict, model: dict, controller: str, seed: int, index: int, provenance: dict | None = None) -> dict:
