@@ -297,7 +297,7 @@ class Synth:
         "or 'table2' (the simulation's traffic and sidewalk)",
     )
     approach_min: float = _f(2.5, 0, 50, "study: pedestrians appear at least this far along the road before the crosswalk centre [m]")
-    approach_max: float = _f(11.5, 0, 50, "study: ... and at most this far; they decide on every gap from there on [m]")
+    approach_max: float = _f(10.5, 0, 50, "study: ... and at most this far; they decide on every gap from there on [m]")
     lateral_approach_max: float = _f(3.5, 0, 20, "study: they come from up to this much farther from the curb than their standing spot [m]")
     stand_curb_median: float = _f(0.78, 0.05, 10, "study: median distance from the curb of the standing spot (log-normal) [m]")
     stand_curb_spread: float = _f(0.45, 0, 3, "study: log-normal sigma of that distance [-]")
@@ -308,11 +308,16 @@ class Synth:
     anticipation: float = _f(
         0.9, 0, 5, "study: a standing pedestrian decides on the coming gap up to this long before it starts and, accepting, steps off [s]"
     )
-    lead_gap_share: float = _f(0.32, 0, 0.84, "study: share of sessions whose first gap is a long one (4-6 s) [-]")
+    lead_gap_share: float = _f(0.4, 0, 0.84, "study: share of sessions whose first gap is a long one (4-6 s) [-]")
     lead_gap_from: float = _f(
         -11.5, -30, 30, "study: that gap starts at least this long after the pedestrian reaches their standing spot [s]"
     )
     lead_gap_to: float = _f(-4.5, -30, 30, "study: ... and at most this long after [s]")
+    arrival_gap_share: float = _f(
+        0.5, 0, 1, "study: share of sessions with a 3.4-4.0 s gap soon after the pedestrian reaches their standing spot [-]"
+    )
+    arrival_gap_from: float = _f(2.5, 0, 30, "study: that gap starts at least this long after they reach the spot [s]")
+    arrival_gap_to: float = _f(5.5, 0, 30, "study: ... and at most this long after (the first gap starting in between) [s]")
     time_cap: float = _f(300.0, 10, 10000, "study: a session ends here at the latest (waits reach minutes) [s]")
 
 
@@ -435,6 +440,7 @@ def _validate(cfg: Config) -> Config:
         ("road.far_curb_y < road.far_sidewalk_y", cfg.road.far_curb_y < cfg.road.far_sidewalk_y),
         ("synth.approach_min <= synth.approach_max", cfg.synth.approach_min <= cfg.synth.approach_max),
         ("synth.lead_gap_from <= synth.lead_gap_to", cfg.synth.lead_gap_from <= cfg.synth.lead_gap_to),
+        ("synth.arrival_gap_from <= synth.arrival_gap_to", cfg.synth.arrival_gap_from <= cfg.synth.arrival_gap_to),
         ("view.x_min < view.x_max", cfg.view.x_min < cfg.view.x_max),
         ("view.y_min < view.y_max", cfg.view.y_min < cfg.view.y_max),
     ]

@@ -112,6 +112,7 @@ class FixedTraffic:
 # The VR study's offered gaps at decision time (vr-gap-study.md): (lower, upper [s], gaps offered).
 STUDY_GAPS: tuple[tuple[float, float, int], ...] = ((1, 2, 403), (2, 3, 1436), (3, 4, 279), (4, 5, 375), (5, 6, 80), (6, 9, 72))
 STUDY_LEAD_GAP = (4.0, 6.0)  # [s] the range of a session's first gap, when it is a long one
+STUDY_ARRIVAL_GAP = (3.4, 4.0)  # [s] the range of the gap soon after the pedestrian's arrival, in sessions that have one
 
 
 class StudyTraffic:
@@ -120,23 +121,39 @@ class StudyTraffic:
     from the study's offered gaps (``STUDY_GAPS``: piecewise uniform, so 54 % of them 2-3 s). The
     first AV's rear passes x = 0 within the first 0.5-3 s, or, in a session that opens with a long
     gap (``synth.lead_gap_share``), ``synth.lead_gap_from``-``lead_gap_to`` s after the
-    pedestrian's ``arrival`` at their standing spot; AVs ahead of it are on the road at t = 0."""
+    pedestrian's ``arrival`` at their standing spot; AVs ahead of it are on the road at t = 0. In
+    a share of the sessions (``synth.arrival_gap_share``) the first gap that starts
+    ``synth.arrival_gap_from``-``arrival_gap_to`` s after the arrival is a 3.4-4.0 s one
+    (``STUDY_ARRIVAL_GAP``): the study accepts 39 % of the gaps in the first 5 s of waiting, against
+    17-20 % at other waits. The gaps drawn otherwise are the study's less those these designed
+    gaps stand for, so that the offered gaps keep the study's distribution."""
 
     def __init__(self, cfg: Config, rng: np.random.Generator, arrival: float = 0.0) -> None:
         self._cfg, self._rng = cfg, rng
         tr = cfg.traffic
         self._v = float(rng.uniform(max(tr.spawn_speed_min, 1.0), max(tr.spawn_speed_max, 1.0)))
-        # The study's gaps less the 4-6 s ones that lead sessions (synth.lead_gap_share of 540 crossings).
+        sy = cfg.synth
+        # The study's gaps less the 4-6 s ones that lead sessions (synth.lead_gap_share of 540 crossings)
+        # and the arrival gaps (arrival_gap_share of them, from the bins they overlap).
         counts = np.array([n for _, _, n in STUDY_GAPS], dtype=float)
         long = counts[3] + counts[4]
-        counts[3:5] *= max(long - cfg.synth.lead_gap_share * 540, 0.0) / long
+        counts[3:5] *= max(long - sy.lead_gap_share * 540, 0.0) / long
+        if sy.arrival_gap_share > 0:
+            a_lo, a_hi = STUDY_ARRIVAL_GAP
+            for k, (lo, hi, _) in enumerate(STUDY_GAPS):
+                overlap = max(min(hi, a_hi) - max(lo, a_lo), 0.0) / (a_hi - a_lo)
+                counts[k] = max(counts[k] - overlap * sy.arrival_gap_share * 540, 0.0)
         self._share = counts / counts.sum()
         lead = (tr.x_spawn + cfg.vehicle.length / 2) / self._v  # spawn to rear passing x = 0 [s]
         self._travel = lead
         self._next_pass = float(rng.uniform(0.5, 3.0))
-        self._lead = bool(rng.random() < cfg.synth.lead_gap_share)  # the first gap is a long one
+        self._lead = bool(rng.random() < sy.lead_gap_share)  # the first gap is a long one
         if self._lead:
-            self._next_pass = max(arrival + float(rng.uniform(cfg.synth.lead_gap_from, cfg.synth.lead_gap_to)), 0.5)
+            self._next_pass = max(arrival + float(rng.uniform(sy.lead_gap_from, sy.lead_gap_to)), 0.5)
+        # when the gap soon after the arrival may start (None: no arrival gap in this session)
+        self._arrival: tuple[float, float] | None = None
+        if sy.arrival_gap_share > 0 and rng.random() < sy.arrival_gap_share:
+            self._arrival = (arrival + sy.arrival_gap_from, arrival + sy.arrival_gap_to)
         self._passes = 0
         self._initial: list[Spawn] = []
         while self._next_pass - lead <= 0.0:  # spawned before t = 0
@@ -151,6 +168,8 @@ class StudyTraffic:
         self._passes += 1
         if self._lead and self._passes == 1:
             lo, hi = STUDY_LEAD_GAP
+        elif self._arrival is not None and self._arrival[0] <= self._next_pass <= self._arrival[1]:
+            (lo, hi), self._arrival = STUDY_ARRIVAL_GAP, None
         else:
             lo, hi, _ = STUDY_GAPS[int(self._rng.choice(len(STUDY_GAPS), p=self._share))]
         self._next_pass += float(self._rng.uniform(lo, hi)) + self._cfg.vehicle.length / self._v

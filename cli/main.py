@@ -57,7 +57,7 @@ def print_table(title: str, columns: list[str], rows: list[list[object]]) -> Non
 
 @app.command("synth-ped")
 def synth_ped(
-    sessions: Annotated[int | None, typer.Option(min=1, help="Crossing sessions [default: config sim.synth_sessions, 2000].")] = None,
+    sessions: Annotated[int | None, typer.Option(min=1, help="Crossing sessions [default: config sim.synth_sessions, 1000].")] = None,
     seed: Annotated[int, typer.Option(min=0, help="Base seed; the same seed gives byte-identical files.")] = TRAINING_SEED,
     out_dir: Annotated[Path, typer.Option("--out", help="Folder for trajectories.parquet and gap_decisions.parquet.")] = DEFAULT_DATA,
     config: ConfigOpt = None,

@@ -20,7 +20,7 @@ def cfg() -> Config:
 
 @pytest.fixture(scope="session")
 def dataset(cfg):
-    """The default training set (2000 sessions, seed 7) as pyarrow tables."""
+    """The default training set (sim.synth_sessions = 1000 sessions, seed 7) as pyarrow tables."""
     return synthesize(cfg, cfg.sim.synth_sessions, 7)
 
 

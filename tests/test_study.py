@@ -61,3 +61,17 @@ def test_command_writes_the_comparison(tmp_path):
     text = (tmp_path / "study_check.md").read_text()
     assert "| 2-3 s | 1436 |" in text and "curb_distance_m" in text
     assert "gap bins" in proc.stdout
+
+
+def test_the_default_training_set_follows_the_study(dataset):
+    """The calibration's check on the default training set (1,000 sessions, seed 7): every gap bin
+    the study judges within 5 points of its share, and every median but the waits' within 25 %
+    (the waits' medians sit beside the point mass at 0 and move by about a second between 1,000-
+    session seeds; docs/pedestrian.md checks them on 4,000 sessions)."""
+    decisions = dataset[1].to_pandas()
+    bins = gap_table(decisions)
+    judged = bins[bins["within"].notna()]
+    assert len(judged) == 5 and judged["within"].all(), judged[["gap", "share", "study_share"]]
+    q = quantile_table(decisions)
+    others = q[q["feature"] != "wait_time_s"]
+    assert others["within"].all(), others[["feature", "outcome", "median", "study_median"]]

@@ -8,7 +8,7 @@ import pytest
 
 from bmpc.config import load_config
 from bmpc.seeding import streams
-from bmpc.traffic import StudyTraffic, TrafficStream, can_follow, required_spacing
+from bmpc.traffic import STUDY_ARRIVAL_GAP, StudyTraffic, TrafficStream, can_follow, required_spacing
 
 
 def _min_slack(cfg, spacing: float, v_f: float, v_l: float, dt: float = 1e-3) -> float:
@@ -124,3 +124,35 @@ def test_study_traffic_offers_the_long_lead_gap_before_the_pedestrian_arrives():
     lead = (firsts[:, 0] >= sy.lead_gap_from - 0.05) & (firsts[:, 0] <= sy.lead_gap_to + 0.05) & (firsts[:, 1] >= 3.95)
     assert abs(lead.mean() - sy.lead_gap_share) < 0.1  # about a third open with a long gap while they approach
     assert firsts[lead, 1].max() <= 6.05
+
+
+def _study_gaps(cfg, seed: int, arrival: float, until: float) -> np.ndarray:
+    """(start, length) at x = 0 of the gaps of one study session's traffic up to ``until`` s."""
+    tr = StudyTraffic(cfg, np.random.default_rng(seed), arrival=arrival)
+    spawns = [(0.0, s) for s in tr.initial()]
+    t = 0.0
+    while t < until:
+        t += cfg.dt
+        s = tr.poll(t, None)
+        if s is not None:
+            spawns.append((t, s))
+    half = cfg.vehicle.length / 2
+    rear = np.array([t0 + (s.x + half) / s.v for t0, s in spawns])  # the rear passes x = 0
+    front = np.array([t0 + (s.x - half) / s.v for t0, s in spawns])  # the front reaches x = 0
+    return np.column_stack([rear[:-1], front[1:] - rear[:-1]])
+
+
+def test_study_traffic_offers_a_moderate_gap_soon_after_the_arrival_in_a_share_of_sessions():
+    arrival = 15.0
+    for share in (0.0, 0.5):
+        cfg = load_config(None, {"synth.arrival_gap_share": share, "synth.lead_gap_share": 0.0})
+        sy = cfg.synth
+        hits = []
+        for seed in range(200):
+            gaps = _study_gaps(cfg, seed, arrival, arrival + sy.arrival_gap_to + 10)
+            window = gaps[(gaps[:, 0] >= arrival + sy.arrival_gap_from - 1e-6) & (gaps[:, 0] <= arrival + sy.arrival_gap_to + 1e-6)]
+            if len(window):  # a long gap may span the whole window: then it has no arrival gap
+                hits.append(STUDY_ARRIVAL_GAP[0] - 1e-6 <= window[0, 1] <= STUDY_ARRIVAL_GAP[1] + 1e-6)
+        assert len(hits) > 150
+        # the regular draws rarely give 3.4-4.0 s (the study's 3-4 s bin less the arrival gaps it stands for)
+        assert abs(np.mean(hits) - share) < 0.1, (share, np.mean(hits))

@@ -5,9 +5,10 @@ a stream of AVs (moving and leaving by ``bmpc.vehicle``) passes at constant spee
 sessions the traffic never yields. Sampled at 1/dt = 10 Hz. The conditions are ``synth.traffic``:
 
 - ``"study"`` (default), the VR study's: gaps drawn from the study's offered gaps
-  (``traffic.StudyTraffic``; a third of the sessions open with a 4-6 s gap that starts 4.5-11.5 s
-  before the pedestrian reaches their spot, so while they still approach); pedestrians who all
-  mean to cross, appear 2.5-11.5 m before the crosswalk, decide on every gap from there on, walk
+  (``traffic.StudyTraffic``; 40 % of the sessions open with a 4-6 s gap that starts 4.5-11.5 s
+  before the pedestrian reaches their spot, so while they still approach, and in half of them the
+  first gap 2.5-5.5 s after they reach it is a 3.4-4.0 s one); pedestrians who all
+  mean to cross, appear 2.5-10.5 m before the crosswalk, decide on every gap from there on, walk
   (slowing down over the last 1.25 m) to a standing spot log-normally about 0.78 m from the curb
   (up to 3 m) or just on the road (``behaviour.draw_study_traits``), sway while they stand, decide
   on a coming gap up to ``synth.anticipation`` s before it starts and, accepting, step off at once
