@@ -22,6 +22,9 @@ from bmpc.record import recording_path
 from bmpc.sim.episode import run_episode
 
 CHROMIUM = Path("/usr/bin/chromium")
+# A software-rendered (swiftshader) frame of the Rerun viewer can take longer than playwright's 30 s
+# default on a loaded two-core machine (one such timeout seen while the other test worker ran).
+SHOT_TIMEOUT_MS = 120_000
 ARGS = [
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
@@ -99,7 +102,7 @@ def test_web_viewer_shows_the_recording(tmp_path, model, chromium, artifact, ove
             deadline, seen = time.time() + 150, {}
             while time.time() < deadline:
                 time.sleep(5)
-                page.screenshot(path=str(shot))
+                page.screenshot(path=str(shot), timeout=SHOT_TIMEOUT_MS)
                 seen = _look(np.asarray(Image.open(shot).convert("RGB")))
                 if seen["zone"] > 20 and seen["ground"] > 0.2 and seen["pedestrian"] > 5 and seen["av"] > 10 and seen["curves"] > 500:
                     break
@@ -111,7 +114,7 @@ def test_web_viewer_shows_the_recording(tmp_path, model, chromium, artifact, ove
             page.keyboard.type(f"+{at:.3f}s")
             page.keyboard.press("Enter")
             time.sleep(5)
-            page.screenshot(path=str(shot))
+            page.screenshot(path=str(shot), timeout=SHOT_TIMEOUT_MS)
             middle = _look(np.asarray(Image.open(shot).convert("RGB")))
             browser.close()
         assert middle["pedestrian"] > 5 and middle["ground"] > 0.2, f"the scene at {at:.1f} s: {middle}"
