@@ -111,6 +111,7 @@ class FixedTraffic:
 
 # The VR study's offered gaps at decision time (vr-gap-study.md): (lower, upper [s], gaps offered).
 STUDY_GAPS: tuple[tuple[float, float, int], ...] = ((1, 2, 403), (2, 3, 1436), (3, 4, 279), (4, 5, 375), (5, 6, 80), (6, 9, 72))
+STUDY_CROSSINGS = 540  # the study's crossings: one lead or arrival gap at most per crossing
 STUDY_LEAD_GAP = (4.0, 6.0)  # [s] the range of a session's first gap, when it is a long one
 STUDY_ARRIVAL_GAP = (3.4, 4.0)  # [s] the range of the gap soon after the pedestrian's arrival, in sessions that have one
 
@@ -133,16 +134,16 @@ class StudyTraffic:
         tr = cfg.traffic
         self._v = float(rng.uniform(max(tr.spawn_speed_min, 1.0), max(tr.spawn_speed_max, 1.0)))
         sy = cfg.synth
-        # The study's gaps less the 4-6 s ones that lead sessions (synth.lead_gap_share of 540 crossings)
+        # The study's gaps less the 4-6 s ones that lead sessions (synth.lead_gap_share of the 540 crossings)
         # and the arrival gaps (arrival_gap_share of them, from the bins they overlap).
         counts = np.array([n for _, _, n in STUDY_GAPS], dtype=float)
         long = counts[3] + counts[4]
-        counts[3:5] *= max(long - sy.lead_gap_share * 540, 0.0) / long
+        counts[3:5] *= max(long - sy.lead_gap_share * STUDY_CROSSINGS, 0.0) / long
         if sy.arrival_gap_share > 0:
             a_lo, a_hi = STUDY_ARRIVAL_GAP
             for k, (lo, hi, _) in enumerate(STUDY_GAPS):
                 overlap = max(min(hi, a_hi) - max(lo, a_lo), 0.0) / (a_hi - a_lo)
-                counts[k] = max(counts[k] - overlap * sy.arrival_gap_share * 540, 0.0)
+                counts[k] = max(counts[k] - overlap * sy.arrival_gap_share * STUDY_CROSSINGS, 0.0)
         self._share = counts / counts.sum()
         lead = (tr.x_spawn + cfg.vehicle.length / 2) / self._v  # spawn to rear passing x = 0 [s]
         self._travel = lead

@@ -102,30 +102,6 @@ def test_no_spawn_causes_a_fallback_or_an_overlap(cfg, model, tmp_path):
     assert frame["avs_passing"].sum() >= 200  # traffic did flow past the pedestrians
 
 
-def test_study_traffic_offers_the_long_lead_gap_before_the_pedestrian_arrives():
-    cfg = load_config()
-    sy, length = cfg.synth, cfg.vehicle.length
-    firsts = []
-    for seed in range(200):
-        arrival = 15.0
-        tr = StudyTraffic(cfg, np.random.default_rng(seed), arrival=arrival)
-        av = [(0.0, s) for s in tr.initial()]
-        t = 0.0
-        while len(av) < 3:  # poll until the first AVs are on the road
-            t += cfg.dt
-            s = tr.poll(t, None)
-            if s is not None:
-                av.append((t, s))
-        (t0, a0), (t1, a1) = av[0], av[1]
-        first_pass = t0 + (a0.x + length / 2) / a0.v  # the first AV's rear reaches x = 0
-        gap = t1 + (a1.x - length / 2) / a1.v - first_pass  # the first gap, at x = 0
-        firsts.append((first_pass - arrival, gap))
-    firsts = np.array(firsts)
-    lead = (firsts[:, 0] >= sy.lead_gap_from - 0.05) & (firsts[:, 0] <= sy.lead_gap_to + 0.05) & (firsts[:, 1] >= 3.95)
-    assert abs(lead.mean() - sy.lead_gap_share) < 0.1  # about a third open with a long gap while they approach
-    assert firsts[lead, 1].max() <= 6.05
-
-
 def _study_gaps(cfg, seed: int, arrival: float, until: float) -> np.ndarray:
     """(start, length) at x = 0 of the gaps of one study session's traffic up to ``until`` s."""
     tr = StudyTraffic(cfg, np.random.default_rng(seed), arrival=arrival)
@@ -140,6 +116,17 @@ def _study_gaps(cfg, seed: int, arrival: float, until: float) -> np.ndarray:
     rear = np.array([t0 + (s.x + half) / s.v for t0, s in spawns])  # the rear passes x = 0
     front = np.array([t0 + (s.x - half) / s.v for t0, s in spawns])  # the front reaches x = 0
     return np.column_stack([rear[:-1], front[1:] - rear[:-1]])
+
+
+def test_study_traffic_offers_the_long_lead_gap_before_the_pedestrian_arrives():
+    cfg = load_config()
+    sy = cfg.synth
+    arrival = 15.0
+    firsts = np.array([_study_gaps(cfg, seed, arrival, arrival + 10)[0] for seed in range(200)])  # each session's first gap
+    firsts[:, 0] -= arrival
+    lead = (firsts[:, 0] >= sy.lead_gap_from - 0.05) & (firsts[:, 0] <= sy.lead_gap_to + 0.05) & (firsts[:, 1] >= 3.95)
+    assert abs(lead.mean() - sy.lead_gap_share) < 0.1  # that share opens with a long gap while they approach
+    assert firsts[lead, 1].max() <= 6.05
 
 
 def test_study_traffic_offers_a_moderate_gap_soon_after_the_arrival_in_a_share_of_sessions():
