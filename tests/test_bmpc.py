@@ -5,7 +5,7 @@ from bmpc.config import Config
 from bmpc.control import BMPC, EgoState
 from bmpc.control.collision import active_rows, windows
 from bmpc.control.handbuilt import HandBuiltQP, solve_piqp
-from bmpc.control.qp import CvxpyQP, Model
+from bmpc.control.model import CvxpyQP, Model
 from tests.control_scenarios import crossing_rect, random_scenario
 
 
@@ -195,6 +195,37 @@ def test_obstacles_prepared_once_plan_every_av_as_before(cfg, ctrl):
                 assert np.array_equal(a, b)
     with pytest.raises(ValueError, match="on_course"):
         ctrl.prepare(rects, [True])
+
+
+def test_a_controller_on_shipped_qp_data_plans_as_one_that_compiles(cfg, ctrl):
+    """What a simulation's client ships to its workers (``compile_variants``, copied as a transport
+    would) gives the very plans of a controller that compiles for itself, without building the cvxpy
+    model; the hot path imports no cvxpy; data of another configuration or an incomplete set is
+    refused by name."""
+    import copy
+    import subprocess
+    import sys
+
+    from bmpc.config import load_config
+    from bmpc.control.model import compile_variants
+
+    shipped = BMPC(cfg, compiled=copy.deepcopy(compile_variants(cfg)))
+    rng = np.random.default_rng(5)
+    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
+    for i in range(30):
+        ego, rect = random_scenario(cfg, rng)
+        leader = ego.x - 20.0 - 10.0 * ts if i % 2 else None
+        want, got = ctrl.plan(ego, [rect], leader), shipped.plan(ego, [rect], leader)
+        assert (got.status, got.sides, got.cost, got.qps) == (want.status, want.sides, want.cost, want.qps)
+        assert np.array_equal(got.a, want.a) and np.array_equal(got.x, want.x)
+    assert "model" not in vars(shipped)  # the cvxpy problem is built only when asked for (mixed-integer mode)
+    code = "import sys, bmpc.sim.runner, bmpc.sim.episode, bmpc.record, bmpc.control; print('cvxpy' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "False"
+    other = compile_variants(load_config(None, {"mpc.w_speed": 0.5}))
+    with pytest.raises(ValueError, match="not of this config"):
+        BMPC(cfg, compiled=other)
+    with pytest.raises(ValueError, match="four variants"):
+        BMPC(cfg, compiled={(False, False): other[(False, False)]})
 
 
 def test_yields_to_a_crossing_pedestrian_and_passes_a_far_one(cfg, ctrl):

@@ -26,16 +26,21 @@ The controller keeps no state between calls: one instance serves any number of A
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bmpc.config import Config
+from bmpc.config import Config, config_hash
 from bmpc.control.collision import Window, merge, reachable, side_bounds, windows, with_clearance, yield_only
-from bmpc.control.qp import ClarabelQP, DaqpQP, Model, QPInput, QPResult, qp_variant
+from bmpc.control.qp import ClarabelQP, DaqpQP, QPData, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, check_obstacles, no_reverse, rollout, validate
+
+if TYPE_CHECKING:
+    from bmpc.control.model import Model
 
 MODES = ("side-fixed", "mixed-integer")
 
@@ -51,17 +56,43 @@ class Prepared:
     n_windows: int  # before merging
 
 
+def check_compiled(cfg: Config, compiled: Mapping[tuple[bool, bool], QPData]) -> None:
+    """``compiled`` holds the four variants, each compiled from ``cfg``."""
+    want = config_hash(cfg)
+    if set(compiled) != {(p, f) for p in (False, True) for f in (False, True)}:
+        raise ValueError(f"compiled QP data must hold the four variants, got {sorted(compiled)}")
+    for variant, data in compiled.items():
+        if data.variant != variant or data.config != want:
+            raise ValueError(f"compiled QP data {variant} is of config {data.config} variant {data.variant}, not of this config ({want})")
+
+
 class BMPC:
-    def __init__(self, config: Config | None = None, mode: str = "side-fixed") -> None:
+    def __init__(
+        self, config: Config | None = None, mode: str = "side-fixed", compiled: Mapping[tuple[bool, bool], QPData] | None = None
+    ) -> None:
+        """``compiled``: ``bmpc.control.model.compile_variants`` of this configuration, compiled
+        elsewhere (a simulation's client ships it to its workers: they neither compile nor import
+        cvxpy); None compiles here."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.config = config if config is not None else Config()
         self.mode = mode
-        self.model = Model(self.config)
+        if compiled is None:
+            from bmpc.control.model import compile_variants
+
+            compiled = compile_variants(self.config)
+        check_compiled(self.config, compiled)
         # The QP compiled four times: with and without the position bounds and the car-following
         # rows; ``solve_qp`` picks the smallest one that holds every bound that is set.
         backend = DaqpQP if self.config.mpc.solver == "daqp" else ClarabelQP
-        self._fast = {(p, f): backend(Model(self.config, p, f)) for p in (False, True) for f in (False, True)}
+        self._fast = {variant: backend(self.config, data) for variant, data in compiled.items()}
+
+    @functools.cached_property
+    def model(self) -> Model:
+        """The cvxpy problem with every row (mixed-integer mode builds on it), built on first use."""
+        from bmpc.control.model import Model
+
+        return Model(self.config)
 
     # -- helpers --------------------------------------------------------------------------------
     def target(self, x0: float) -> float:

@@ -2,7 +2,7 @@
 
 Tasks are (controller, index) pairs; both controllers run the same episodes (same seed and index,
 so the same traffic and pedestrian: common random numbers). Each worker process keeps one ``BMPC``
-(its cvxpy problem compiled once) and one loaded gap model, and returns each finished recording's
+(on the QP data the client compiled once and shipped) and one gap model's arrays, and returns each finished recording's
 bytes to the client, which writes it atomically, so a remote cluster needs no shared disk. A
 worker that dies mid-episode is replaced by its nanny and the scheduler reruns its episode.
 
@@ -13,6 +13,7 @@ Layout of a run folder ``DIR``:
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import hashlib
 import itertools
@@ -37,6 +38,7 @@ from bmpc.io import folder_lock, write_bytes_atomic
 from bmpc.record import MANIFEST, RECORDINGS, completeness, present, read_manifest, recording_path
 
 MAX_WORKERS = 256
+WORKER_PRELOAD = "bmpc.sim.episode"
 DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
 IN_FLIGHT_PER_WORKER = 4  # episodes submitted ahead per worker: memory stays flat for any --n
 
@@ -46,7 +48,7 @@ IN_FLIGHT_PER_WORKER = 4  # episodes submitted ahead per worker: memory stays fl
 _WORKER_STATE: dict[tuple[str, str], tuple] = {}
 
 
-def _worker_state(cfg_data: dict, model: dict):
+def _worker_state(cfg_data: dict, model: dict, compiled: dict | None):
     from bmpc.control import BMPC
     from bmpc.pedestrian.gap_probability import GapProbability
 
@@ -54,11 +56,17 @@ def _worker_state(cfg_data: dict, model: dict):
     key = (config_hash(cfg), str(model[MODEL_DIGEST]))
     if key not in _WORKER_STATE:
         _WORKER_STATE.clear()
-        _WORKER_STATE[key] = (cfg, GapProbability.from_arrays(model), BMPC(cfg))
+        _WORKER_STATE[key] = (cfg, GapProbability.from_arrays(model), BMPC(cfg, compiled=compiled))
     return _WORKER_STATE[key]
 
 
 MODEL_DIGEST = "sha256"  # the model file's, beside its arrays in what the workers get
+
+
+def _compile_variants(cfg: Config) -> dict:
+    from bmpc.control.model import compile_variants
+
+    return compile_variants(cfg)
 
 
 def worker_model(model_path: Path) -> dict:
@@ -71,15 +79,19 @@ def worker_model(model_path: Path) -> dict:
     return {**model.probability.to_arrays(), MODEL_DIGEST: hashlib.sha256(data).hexdigest()}
 
 
-def run_task(cfg_data: dict, model: dict, controller: str, seed: int, index: int, provenance: dict | None = None) -> dict:
+def run_task(
+    cfg_data: dict, model: dict, controller: str, seed: int, index: int, provenance: dict | None = None, compiled: dict | None = None
+) -> dict:
     """One episode on a worker: its recording's bytes and a few numbers for the progress bar.
 
     ``model``: ``worker_model``'s dict. ``provenance`` (model sha256, git revision, dirty flag)
-    goes into the recording's metadata."""
+    goes into the recording's metadata. ``compiled``: the B-MPC's QP compiled on the client
+    (``bmpc.control.model.compile_variants``), so that a worker neither compiles it nor imports
+    cvxpy; None: compiled here."""
     from bmpc import record
     from bmpc.sim.episode import run_episode
 
-    cfg, gap_model, bmpc = _worker_state(cfg_data, model)
+    cfg, gap_model, bmpc = _worker_state(cfg_data, model, compiled)
     log = run_episode(cfg, gap_model, controller, seed, index, bmpc)
     log.meta.update(provenance or {})
     t0 = time.perf_counter()
@@ -243,23 +255,25 @@ def _local_cluster(workers: int, dashboard: bool):
         worker_dashboard_address=None,
         death_timeout=DEATH_TIMEOUT,
         silence_logs=logging.ERROR,
+        preload=[WORKER_PRELOAD],  # each worker imports what an episode needs as it starts, while the client compiles the QP
     )
 
 
 SYNCHRONOUS = "synchronous"  # simulate(scheduler=...): in this process, no cluster
 
 
-def _submitted(client, cfg_data: dict, model: dict, todo: Iterator, seed: int, provenance: dict) -> Iterator[dict]:
+def _submitted(client, cfg_data: dict, model: dict, compiled: dict, todo: Iterator, seed: int, provenance: dict) -> Iterator[dict]:
     """The episodes of ``todo`` run on ``client``'s workers, as they finish: at most
     IN_FLIGHT_PER_WORKER per worker in flight (a lazy ``todo`` of any length, flat memory); closed
     early (an error, Ctrl-C), it cancels what is still in flight."""
     from distributed import as_completed
 
-    model_future = client.scatter(model, broadcast=True)
+    model_future, compiled_future = client.scatter([model, compiled], broadcast=True)
     live: set = set()  # submitted, not yet handed out
 
     def submit(c: str, i: int):
-        fut = client.submit(run_task, cfg_data, model_future, c, seed, i, provenance, key=f"episode-{c}-{seed}-{i}", pure=False)
+        args = (cfg_data, model_future, c, seed, i, provenance, compiled_future)
+        fut = client.submit(run_task, *args, key=f"episode-{c}-{seed}-{i}", pure=False)
         live.add(fut)
         return fut
 
@@ -330,10 +344,16 @@ def simulate(
     run_dir = Path(run_dir)
     stats = RunStats()
     t0 = time.perf_counter()
+    # The B-MPC's QP compiled once, here, in a thread while the cluster starts (this process mostly
+    # waits for the workers then); the workers get the arrays and neither compile nor import cvxpy.
+    compiling = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile-qp")
+    compiled_later = compiling.submit(_compile_variants, cfg)
+    compiling.shutdown(wait=False)
     with (
         folder_lock(run_dir),
         contextlib.nullcontext(client) if client is not None or serial else dask_client(workers, scheduler, dashboard, announce) as client,
     ):
+        compiled = compiled_later.result()
         done_before = {c: present(run_dir, c, n) for c in controllers}
         total = n * len(controllers) - sum(len(v) for v in done_before.values())
         todo = ((c, i) for i in range(n) for c in controllers if i not in done_before[c])  # lazily: --n may be huge
@@ -368,9 +388,9 @@ def simulate(
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
         cfg_data = to_dict(cfg)
         tasks = (
-            (run_task(cfg_data, model, c, seed, i, provenance) for c, i in todo)
+            (run_task(cfg_data, model, c, seed, i, provenance, compiled) for c, i in todo)
             if serial
-            else _submitted(client, cfg_data, model, todo, seed, provenance)
+            else _submitted(client, cfg_data, model, compiled, todo, seed, provenance)
         )
         try:
             for res in tasks:
