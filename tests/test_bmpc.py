@@ -334,3 +334,16 @@ def test_the_fallback_brakes_at_the_lower_hard_jerk_bound():
     assert plan.status == "fallback"
     assert np.allclose(jerk[:4], -5.0)  # -5 m/s^3 until the hard deceleration bound is reached
     assert plan.a.min() >= cfg.vehicle.a_min_hard - 1e-12
+
+
+def test_the_direct_sparse_product_is_scipys_to_the_bit(ctrl):
+    """``csr_times`` (scipy's CSR routine without its dispatch) gives ``m @ x`` exactly on the
+    matrices the DAQP path multiplies, for vectors of every scale."""
+    from bmpc.control.qp import csr_times
+
+    rng = np.random.default_rng(3)
+    for fast in ctrl._fast.values():
+        for m in (fast._M, fast._Psp):
+            for scale in (1e-6, 1.0, 1e4):
+                x = scale * rng.standard_normal(m.shape[1])
+                assert np.array_equal(csr_times(m, x), m @ x)

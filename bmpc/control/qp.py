@@ -23,6 +23,11 @@ import scipy.sparse as sp
 
 from bmpc.config import Config
 
+try:  # the routine scipy's CSR-times-vector product calls, without its dispatch (about 8 us a call)
+    from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
+except ImportError:  # pragma: no cover - a scipy that moved it: the public product, the same sums
+    _csr_matvec = None
+
 
 @dataclass(frozen=True)
 class QPInput:
@@ -40,7 +45,7 @@ class QPInput:
 
 def qp_variant(qp: QPInput, big: float) -> tuple[bool, bool]:
     """(position bounds set, car-following bounds set): which compiled variant can hold ``qp``."""
-    return bool((qp.lo > -big).any() or (qp.hi < big).any()), bool((qp.lead > -big).any())
+    return bool(qp.lo.max() > -big or qp.hi.min() < big), bool(qp.lead.max() > -big)  # the bounds are finite (validated)
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,16 @@ class QPResult:
 DAQP_FLAGS = {-2: "cycling", -3: "unbounded", -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial working set"}
 # Clarabel statuses that mean "no plan exists within these bounds"; every other non-solved status is a fault.
 INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible", "AlmostDualInfeasible")
+
+
+def csr_times(m: sp.csr_array, x: np.ndarray) -> np.ndarray:
+    """``m @ x`` for a CSR array and a float vector: the very sums of scipy's product (each row's
+    nonzeros added in order into a zero), by the routine it calls."""
+    if _csr_matvec is None:
+        return m @ x
+    out = np.zeros(m.shape[0])
+    _csr_matvec(m.shape[0], m.shape[1], m.indptr, m.indices, m.data, x, out)
+    return out
 
 
 def objective_constant(weights: tuple[float, float, float], n: int, v_ref: float, qp: QPInput) -> float:
@@ -209,7 +224,7 @@ class DaqpQP(CompiledQP):
 
     def solve(self, qp: QPInput) -> QPResult:
         theta = self.theta(qp)
-        mapped = self._M @ theta
+        mapped = csr_times(self._M, theta)
         f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)
         f = self._f0 + f_t
         h = self._h0 + h_t
@@ -239,7 +254,7 @@ class DaqpQP(CompiledQP):
             self._ready = False
             return infeasible(self.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
         z = self._zp0 + zp_t + self._N @ y
-        obj = 0.5 * z @ (self._Psp @ z) + (self._q0 + q_t) @ z
+        obj = 0.5 * z @ csr_times(self._Psp, z) + (self._q0 + q_t) @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
 
 

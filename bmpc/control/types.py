@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -69,7 +70,7 @@ def validate(
     n = cfg.horizon_steps
     for name in ("x", "v", "a"):
         value = getattr(ego, name)
-        if not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value):
+        if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value):
             raise ValueError(f"ego.{name} must be a finite number, got {value!r}")
     if ego.v < -1e-6:
         raise ValueError(f"ego.v must be >= 0 (speed along the direction of travel), got {ego.v}")
@@ -93,6 +94,8 @@ def validate(
 
 def check_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]:
     """The obstacles as (n, 4) float arrays, all checked at once; a failure is named by the loop."""
+    if not len(obstacles):
+        return []
     try:
         stack = np.asarray(obstacles, dtype=float) if len(obstacles) else np.zeros((0, n, 4))
     except ValueError:  # ragged: the loop names the odd one
