@@ -130,13 +130,15 @@ def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_sam
         if sf.get("n") and fl.get("median_ms"):
             ratio[c] = sf["median_ms"] / fl["median_ms"]
     sf = blocks["bmpc_side_fixed"]
+    # issue 21's per-step targets (free, active); the rare hard class keeps the earlier 3 ms p99
     targets = {
         "predictor median <= 0.5 ms": (blocks["predictor"]["all"].get("median_ms"), 0.5),
-        "side-fixed free median <= 0.5 ms": (sf["free"].get("median_ms"), 0.5),
-        "side-fixed active median <= 1 ms": (sf["active"].get("median_ms"), 1.0),
+        "side-fixed free median <= 0.10 ms": (sf["free"].get("median_ms"), 0.10),
+        "side-fixed active median <= 0.20 ms": (sf["active"].get("median_ms"), 0.20),
     }
     for c in CLASSES:
-        targets[f"side-fixed {c} p99 <= 3 ms"] = (sf[c].get("p99_ms"), 3.0)
+        p99 = 3.0 if c == "hard" else 0.5
+        targets[f"side-fixed {c} p99 <= {p99:g} ms"] = (sf[c].get("p99_ms"), p99)
         targets[f"side-fixed {c} <= 1.5x the Clarabel floor"] = (ratio.get(c), 1.5)
     return {
         "scenario": {
