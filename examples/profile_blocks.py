@@ -1,0 +1,172 @@
+"""Where an episode's time goes, by block: the profile table of docs/speed.md.
+
+    python examples/profile_blocks.py [N] [--model PATH]
+
+runs N episodes per controller (seed 0, default configuration) in this process, after one warm-up
+episode each, with light timers around each block of a step, and prints each block's share of the
+episode time and its milliseconds per episode. Run it with one BLAS thread (``OMP_NUM_THREADS=1``,
+as on the workers). The timers wrap methods by name and skip the ones a version lacks, so the same
+script times an older checkout too (``PYTHONPATH=<checkout> python examples/profile_blocks.py``):
+that is how the table's "before" column was made.
+
+Blocks: DAQP's own calls (``setup``/``update``/``solve`` of its workspace); the Python around them
+(the rest of ``BMPC.solve_qp``); the rest of the controller (``plan`` of either controller,
+``BMPC.prepare``, the emergency layer); the predictor (observing and predicting each pedestrian, the
+step's obstacles from the predictions); the recording (the episode log's rows and the encoding to
+.rrd); world bookkeeping (everything else of the episode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import contextlib
+import time
+from pathlib import Path
+
+CLOCK = time.perf_counter
+
+
+class _Timers:
+    def __init__(self) -> None:
+        self.seconds: collections.Counter[str] = collections.Counter()
+        self._restore: list[tuple[object, str, object]] = []
+
+    def wrap(self, owner: object, attr: str, block: str) -> None:
+        if not hasattr(owner, attr):
+            return
+        inner = getattr(owner, attr)
+        seconds = self.seconds
+
+        def timed(*args, **kwargs):
+            t0 = CLOCK()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                seconds[block] += CLOCK() - t0
+
+        self._restore.append((owner, attr, inner))
+        setattr(owner, attr, timed)
+
+    def restore(self) -> None:
+        for owner, attr, inner in reversed(self._restore):
+            setattr(owner, attr, inner)
+        self._restore.clear()
+
+
+class _TimedDaqp:
+    """DAQP's workspace with its three calls timed (the rest passed through)."""
+
+    def __init__(self, solver, seconds: collections.Counter) -> None:
+        self._solver, self._seconds = solver, seconds
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+    def _timed(self, name, *args, **kwargs):
+        t0 = CLOCK()
+        try:
+            return getattr(self._solver, name)(*args, **kwargs)
+        finally:
+            self._seconds["daqp"] += CLOCK() - t0
+
+    def setup(self, *args, **kwargs):
+        return self._timed("setup", *args, **kwargs)
+
+    def update(self, *args, **kwargs):
+        return self._timed("update", *args, **kwargs)
+
+    def solve(self, *args, **kwargs):
+        return self._timed("solve", *args, **kwargs)
+
+
+def _load_model(path: Path):
+    try:
+        from bmpc.pedestrian.gap_probability import GapProbability
+        from bmpc.sim.runner import worker_model
+
+        return GapProbability.from_arrays(worker_model(path))
+    except ImportError:  # an older checkout
+        from bmpc.pedestrian.gap_model import load_model
+
+        return load_model(path)
+
+
+@contextlib.contextmanager
+def _instrumented():
+    import bmpc.sim.world as world
+    from bmpc.control import BMPC
+    from bmpc.control.baseline import BaselineFSM
+
+    timers = _Timers()
+    timers.wrap(world.World, "_observe_and_predict", "predictor")
+    timers.wrap(world.Obstacles, "__init__", "predictor")
+    timers.wrap(BMPC, "plan", "controller")
+    timers.wrap(BMPC, "prepare", "controller")
+    timers.wrap(BMPC, "solve_qp", "qp")
+    timers.wrap(BaselineFSM, "plan", "controller")
+    timers.wrap(world.emergency, "check", "controller")
+    timers.wrap(world, "_log_pedestrian", "recording")
+    timers.wrap(world, "_log_av", "recording")
+    try:
+        yield timers.seconds
+    finally:
+        timers.restore()
+
+
+def profile(n: int, model_path: Path) -> dict[str, dict[str, float]]:
+    """{controller: {block: milliseconds per episode}}, with "episode" the whole."""
+    from bmpc import record
+    from bmpc.config import Config
+    from bmpc.control import BMPC
+    from bmpc.sim.episode import run_episode
+
+    cfg, model = Config(), _load_model(model_path)
+    out = {}
+    with _instrumented() as seconds:
+        ctrl = BMPC(cfg)
+        for fast in ctrl._fast.values():
+            if hasattr(fast, "_solver"):
+                fast._solver = _TimedDaqp(fast._solver, seconds)
+        for controller in ("bmpc", "baseline"):
+            run_episode(cfg, model, controller, 0, 0, ctrl)  # warm-up
+            seconds.clear()
+            total = 0.0
+            for i in range(n):
+                t0 = CLOCK()
+                log = run_episode(cfg, model, controller, 0, i, ctrl)
+                t1 = CLOCK()
+                record.encode(cfg, log)
+                seconds["recording"] += CLOCK() - t1
+                total += CLOCK() - t0
+            blocks = {
+                "DAQP's own calls": seconds["daqp"],
+                "Python around DAQP": seconds["qp"] - seconds["daqp"],
+                "other controller code": seconds["controller"] - seconds["qp"],
+                "predictor": seconds["predictor"],
+                "world bookkeeping": total - seconds["predictor"] - seconds["controller"] - seconds["recording"],
+                "recording": seconds["recording"],
+                "episode": total,
+            }
+            out[controller] = {k: 1000.0 * v / n for k, v in blocks.items()}
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("n", nargs="?", type=int, default=15, help="episodes per controller (default 15)")
+    parser.add_argument("--model", type=Path, default=Path("data/models/gap_acceptance.skops"), help="the gap model (bmpc train-ped)")
+    args = parser.parse_args()
+    if args.n < 1:
+        parser.error(f"N must be at least 1, got {args.n}")
+    if not args.model.is_file():
+        parser.error(f"--model {args.model}: no such file (bmpc train-ped makes it)")
+    for controller, blocks in profile(args.n, args.model).items():
+        episode = blocks.pop("episode")
+        print(f"{controller}: {episode:.0f} ms per episode ({args.n} episodes)")
+        for name, ms in blocks.items():
+            print(f"  {name:24s} {100.0 * ms / episode:5.1f} %  {ms:7.1f} ms")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,34 @@
+"""examples/profile_blocks.py, the script behind docs/speed.md's profile table."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).parents[1] / "examples" / "profile_blocks.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("profile_blocks", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_blocks_add_up_to_the_episode_and_the_timers_come_off(model_file):
+    from bmpc.control import BMPC
+    from bmpc.sim import world
+
+    plan, log_av = BMPC.plan, world._log_av
+    result = _script().profile(1, model_file)
+    assert set(result) == {"bmpc", "baseline"}
+    for controller, blocks in result.items():
+        episode = blocks.pop("episode")
+        assert episode > 0 and all(ms >= 0 for ms in blocks.values()), (controller, blocks)
+        assert sum(blocks.values()) == pytest.approx(episode, rel=1e-9)
+        assert blocks["predictor"] > 0 and blocks["recording"] > 0 and blocks["other controller code"] > 0
+    assert result["bmpc"]["DAQP's own calls"] > 0 and result["bmpc"]["Python around DAQP"] > 0
+    assert result["baseline"]["DAQP's own calls"] == 0 == result["baseline"]["Python around DAQP"]
+    assert BMPC.plan is plan and world._log_av is log_av  # nothing stays wrapped
