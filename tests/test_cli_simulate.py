@@ -62,7 +62,9 @@ def test_one_writer_per_run_folder_and_resume_checks_the_recordings(tmp_path, mo
     """A second simulate into a folder being written is refused naming the first one's pid; a
     hand-edited manifest cannot make --resume accept recordings of another seed."""
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "50", "--controller", "baseline", "--workers", "1"]
+    # the first writer must outlast both refusals (each a whole command's start): far more episodes than it
+    # gets to run before it is killed (50 finished first once the workers started ready to run)
+    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "1000", "--controller", "baseline", "--workers", "1"]
     first = subprocess.Popen([*cmd, "--out", str(run), "--model", str(model_file)], stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
