@@ -106,3 +106,43 @@ def test_metrics_stay_valid_json_when_a_metric_is_undefined():
     text = json_bytes({"model": s, "other": float("nan"), "inf": [np.float64("inf")]}).decode()
     back = json.loads(text)  # the standard parser accepts it: no NaN token anywhere
     assert "NaN" not in text and back["other"] is None and back["inf"] == [None]
+
+
+def test_the_clients_arrays_come_from_beside_the_model_file_only_for_that_file(tmp_path, model):
+    """``save_model`` keeps the probability's arrays beside the file; ``worker_model`` uses them,
+    without importing scikit-learn or skops, only when they carry that file's sha256 and read back
+    as a model; otherwise it loads the file and writes them again."""
+    import hashlib
+    import subprocess
+    import sys
+
+    from bmpc.pedestrian.gap_model import save_model
+    from bmpc.pedestrian.gap_probability import DIGEST_FIELD, arrays_path
+    from bmpc.sim.runner import MODEL_DIGEST, worker_model
+
+    path = tmp_path / "gap.skops"
+    save_model(model, path)
+    sidecar = arrays_path(path)
+    assert sidecar.is_file()
+    want = {**model.probability.to_arrays(), MODEL_DIGEST: hashlib.sha256(path.read_bytes()).hexdigest()}
+
+    def same(got: dict) -> bool:
+        return sorted(got) == sorted(want) and all(np.array_equal(got[k], want[k]) for k in want)
+
+    assert same(worker_model(path))
+    code = f"import sys; from bmpc.sim.runner import worker_model; worker_model({str(path)!r}); "
+    code += "print(sorted({'sklearn', 'skops'} & set(sys.modules)))"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "[]"
+    # arrays of another file (a digest that is not this file's) and a file that is not an npz: not used, made again
+    with np.load(sidecar) as npz:
+        other = {k: npz[k] for k in npz.files}
+    other[DIGEST_FIELD] = np.asarray("0" * 64)
+    other["intercept"] = np.asarray(123.0)
+    np.savez(sidecar.with_suffix(".tmp.npz"), **other)
+    sidecar.with_suffix(".tmp.npz").replace(sidecar)
+    assert same(worker_model(path))
+    for junk in (b"not an npz", b"", sidecar.read_bytes()[:200]):
+        sidecar.write_bytes(junk)
+        assert same(worker_model(path))
+        with np.load(sidecar) as npz:
+            assert str(npz[DIGEST_FIELD]) == want[MODEL_DIGEST]

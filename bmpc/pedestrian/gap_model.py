@@ -17,6 +17,8 @@ the predictor look at every gap that may start within its 5 s horizon at every s
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +36,7 @@ from sklearn.svm import SVC
 from bmpc.errors import InputError
 from bmpc.io import atomic_path
 from bmpc.pedestrian.features import FEATURES
-from bmpc.pedestrian.gap_probability import KERNELS, GapProbability
+from bmpc.pedestrian.gap_probability import KERNELS, GapProbability, save_arrays
 
 MODEL_FILE = "gap_acceptance.skops"
 METRICS_FILE = "metrics.json"
@@ -252,8 +254,11 @@ def train(decisions: pd.DataFrame, seed: int = 0, test_size: float = 0.2) -> tup
 
 
 def save_model(model: GapModel, path: Path) -> None:
+    """The model as a skops file, and its probability's arrays beside it (``gap_probability.save_arrays``)."""
     with atomic_path(Path(path)) as tmp:
         sio.dump(model.estimator, tmp)
+    with contextlib.suppress(InputError):  # the arrays are a cache (``bmpc.sim.runner.worker_model`` makes them again)
+        save_arrays(model.probability, hashlib.sha256(Path(path).read_bytes()).hexdigest(), path)
 
 
 def load_model(path: Path) -> GapModel:

@@ -7,12 +7,18 @@ are all the predictor needs. ``GapProbability`` holds them as plain arrays, eval
 decision function and the sigmoid exactly as before (the same arithmetic: a test checks it
 against ``predict_proba``), and travels to the simulation's workers as a dict of arrays
 (``to_arrays`` / ``from_arrays``, types and shapes checked), so that a worker imports neither
-scikit-learn nor skops.
+scikit-learn nor skops. ``save_model`` also writes these arrays beside the model file
+(``arrays_path``: ``<model>.arrays.npz``, with the sha256 of the model file they were taken from),
+so that a simulation's client need not load the skops file (and import scikit-learn, about 3 s)
+either: ``cached_arrays`` returns them only for the very file they came from.
 """
 
 from __future__ import annotations
 
+import io
+import zipfile
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -86,3 +92,40 @@ class GapProbability:
 
 
 ARRAY_FIELDS = ("mean", "scale", "support_vectors", "dual", "coef", "intercept", "gamma", "a", "c")
+
+
+DIGEST_FIELD = "model_sha256"  # in the arrays file: the sha256 of the model file's bytes
+
+
+def arrays_path(model_path: Path) -> Path:
+    """Where ``save_arrays`` keeps a model file's arrays: ``<model file>.arrays.npz`` beside it."""
+    model_path = Path(model_path)
+    return model_path.with_name(model_path.name + ".arrays.npz")
+
+
+def save_arrays(probability: GapProbability, model_sha256: str, model_path: Path) -> None:
+    """``probability.to_arrays()`` and the model file's sha256, as a plain npz beside the model file
+    (written whole or not at all)."""
+    from bmpc.io import write_bytes_atomic
+
+    buffer = io.BytesIO()
+    np.savez(buffer, **probability.to_arrays(), **{DIGEST_FIELD: np.asarray(model_sha256)})
+    write_bytes_atomic(arrays_path(model_path), buffer.getvalue())
+
+
+def cached_arrays(model_path: Path, model_sha256: str) -> dict[str, np.ndarray] | None:
+    """The arrays ``save_arrays`` kept for the model file whose bytes have ``model_sha256``, checked by
+    ``GapProbability.from_arrays``; None if there are none, they are of another file, or they do not
+    read (the caller then loads the model file itself)."""
+    path = arrays_path(model_path)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {k: npz[k] for k in npz.files}
+        if str(data.pop(DIGEST_FIELD, "")) != model_sha256:
+            return None
+        GapProbability.from_arrays(data, str(path))
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, InputError):  # not an npz, cut short, bad arrays: not a cache
+        return None
+    return data

@@ -72,11 +72,25 @@ def _compile_variants(cfg: Config) -> dict:
 def worker_model(model_path: Path) -> dict:
     """What a worker needs of the gap model file: its probability's plain arrays
     (``GapProbability.to_arrays``) and the file's sha256 (a worker imports neither scikit-learn
-    nor skops). The file is loaded, and so checked, here."""
-    from bmpc.pedestrian.gap_model import load_model_file
+    nor skops). The arrays ``save_model`` kept beside this very file are used when they are there
+    (checked; no scikit-learn here either); otherwise the file is loaded, and so checked, here, and
+    its arrays kept beside it for the next time (where the folder can be written)."""
+    from bmpc.pedestrian.gap_probability import cached_arrays, save_arrays
 
-    model, data = load_model_file(model_path)
-    return {**model.probability.to_arrays(), MODEL_DIGEST: hashlib.sha256(data).hexdigest()}
+    path = Path(model_path)
+    if not path.is_file():
+        raise InputError(f"{path}: model not found; run `bmpc train-ped` first")
+    data = path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    arrays = cached_arrays(path, digest)
+    if arrays is None:
+        from bmpc.pedestrian.gap_model import load_model_bytes
+
+        probability = load_model_bytes(data, str(path)).probability
+        arrays = probability.to_arrays()
+        with contextlib.suppress(OSError, InputError):  # a read-only folder: no cache, the same arrays
+            save_arrays(probability, digest, path)
+    return {**arrays, MODEL_DIGEST: digest}
 
 
 def run_task(
