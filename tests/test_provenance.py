@@ -164,7 +164,8 @@ def test_kill_the_client_then_resume_gives_the_same_report(tmp_path, model_file)
 @pytest.mark.slow
 def test_kill_an_embedded_worker_mid_run(tmp_path, model_file):
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "4", "--out", str(run), "--model", str(model_file), "--workers", "2"]
+    # enough episodes that the run is still going when its first recording appears (workers start ready to run)
+    cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "10", "--out", str(run), "--model", str(model_file), "--workers", "2"]
     sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not _recordings(run) and time.time() < deadline:
@@ -174,7 +175,7 @@ def test_kill_an_embedded_worker_mid_run(tmp_path, model_file):
     os.kill(workers[-1].pid, signal.SIGKILL)  # its nanny starts a new one; the scheduler reruns its episode
     _, err = sim.communicate(timeout=300)
     assert sim.returncode == 0, err
-    assert len(_recordings(run)) == 8
+    assert len(_recordings(run)) == 20
 
 
 # -- bad input: one line naming the file, flag or key; exit 2; nothing written -----------------------

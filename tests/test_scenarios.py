@@ -196,7 +196,7 @@ def test_sigterm_leaves_no_hidden_folder(tmp_path, model):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 143 and len(err.strip().splitlines()) == 1, err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["gap.skops"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gap.skops", "gap.skops.arrays.npz"]  # the model and its arrays only
 
 
 @pytest.mark.slow
