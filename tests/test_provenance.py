@@ -168,10 +168,13 @@ def test_kill_an_embedded_worker_mid_run(tmp_path, model_file):
     cmd = [sys.executable, "-m", "bmpc.cli", "simulate", "--n", "10", "--out", str(run), "--model", str(model_file), "--workers", "2"]
     sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while not _recordings(run) and time.time() < deadline:
+    while not _recordings(run) and time.time() < deadline and sim.poll() is None:
         time.sleep(0.05)
+    if sim.poll() is not None:  # it ended (or failed) before a worker could be killed: say how
+        _, err = sim.communicate()
+        pytest.fail(f"simulate ended with {sim.returncode} before the kill: {err[-2000:]}")
     workers = [p for p in _kids(sim.pid) if "python" in p.name().lower() and p.children() == []]
-    assert workers
+    assert workers, [(p.pid, p.name(), p.children()) for p in _kids(sim.pid)]
     os.kill(workers[-1].pid, signal.SIGKILL)  # its nanny starts a new one; the scheduler reruns its episode
     _, err = sim.communicate(timeout=300)
     assert sim.returncode == 0, err

@@ -38,7 +38,6 @@ from bmpc.io import folder_lock, write_bytes_atomic
 from bmpc.record import MANIFEST, RECORDINGS, completeness, present, read_manifest, recording_path
 
 MAX_WORKERS = 256
-WORKER_PRELOAD = "bmpc.sim.episode"
 DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
 IN_FLIGHT_PER_WORKER = 4  # episodes submitted ahead per worker: memory stays flat for any --n
 
@@ -269,7 +268,6 @@ def _local_cluster(workers: int, dashboard: bool):
         worker_dashboard_address=None,
         death_timeout=DEATH_TIMEOUT,
         silence_logs=logging.ERROR,
-        preload=[WORKER_PRELOAD],  # each worker imports what an episode needs as it starts, while the client compiles the QP
     )
 
 
