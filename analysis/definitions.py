@@ -35,13 +35,15 @@ Applied identically to both controllers (also written into report.md):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 
 from bmpc.config import Config
 from bmpc.controllers import REGISTRY
 from bmpc.frame import Frame
-from bmpc.record import Recording
+from bmpc.record import Columns, Recording
 from bmpc.vehicle import stepwise_distance
 
 CLOSE_PASS_DISTANCE = 1.0  # [m]
@@ -58,30 +60,96 @@ EPISODE_FIELDS = ("n_avs", "time_capped", "fallbacks", "emergencies", "control_s
 """Row fields that belong to the episode (the same on every pedestrian's row): count them once per episode."""
 
 
-def interactions(cfg: Config, rec: Recording) -> list[dict]:
-    """One interaction row per pedestrian of the recording, in order of their id."""
-    return [interaction(cfg, rec, int(j)) for j in rec.peds["ped"]]
+def interactions(cfg: Config, rec: Recording | Columns) -> list[dict]:
+    """One interaction row per pedestrian of the recording (its frames or its columns), in order of their id."""
+    episode = _Episode.of(rec)
+    return [interaction(cfg, rec, j, episode) for j in episode.peds]
 
 
-def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
-    """The interaction row of pedestrian ``ped`` of one recording (see the module docstring).
+AV_COLUMNS = ("av", "t", "x", "v", "a", "jerk", "arrival_t", "solve_time_s")  # what the definitions read of the AV steps
+
+
+@dataclass(frozen=True)
+class _Episode:
+    """A recording's columns as numpy arrays and its episode-wide row fields, taken once for all
+    of its pedestrians (``interaction`` reads nothing else of the recording)."""
+
+    fields: dict
+    peds: list[int]
+    info: dict[int, dict]  # ped -> its row of the pedestrians' table
+    ped: dict[str, np.ndarray]  # ped, t, x, y of the pedestrians' steps
+    avs: dict[str, np.ndarray]  # AV_COLUMNS of the AV steps (empty: none)
+    events: dict[str, np.ndarray]  # kind, t, av, ped (empty: none)
+
+    @classmethod
+    def of(cls, rec: Recording | Columns) -> _Episode:
+        if isinstance(rec, Columns):
+            ev = rec.events()
+            return cls._make(rec.meta, rec.peds, rec.pedestrian, rec.avs, {c: ev[c] for c in ("kind", "t", "av", "ped")} if ev else {})
+
+        def columns(frame: pd.DataFrame, names) -> dict[str, np.ndarray]:
+            return {c: frame[c].to_numpy() for c in names if c in frame}
+
+        avs, ev = rec.avs, rec.events
+        return cls._make(
+            rec.meta,
+            columns(rec.peds, rec.peds.columns),
+            columns(rec.pedestrian, ("ped", "t", "x", "y")),
+            columns(avs, (*AV_COLUMNS, "windows", "combinations")) if not avs.empty else {},
+            columns(ev, ("kind", "t", "av", "ped")) if len(ev) else {},
+        )
+
+    @classmethod
+    def _make(cls, meta: dict, peds: dict, ped: dict, avs: dict, events: dict) -> _Episode:
+        def count(kind: str) -> int:
+            return int((events["kind"] == kind).sum()) if events else 0
+
+        fields = {
+            "n_avs": int(meta["n_avs"]),
+            "avs_passing": 0,
+            "close_passes": 0,
+            "time_capped": bool(meta["time_capped"]),
+            "collisions": 0,
+            "fallbacks": count("fallback"),
+            "emergencies": count("emergency"),  # safety.emergency_brake
+            "control_steps": len(avs["t"]) if avs else 0,  # one plan per AV and step
+            "av_overlaps": count("av_overlap"),
+            "max_windows": int(avs["windows"].max()) if "windows" in avs and len(avs["t"]) else 0,
+            "max_combinations": int(avs["combinations"].max()) if "combinations" in avs and len(avs["t"]) else 0,
+        }
+        info = {int(j): {c: v[i] for c, v in peds.items()} for i, j in enumerate(peds["ped"])}
+        return cls(fields, [int(j) for j in peds["ped"]], info, ped, {c: avs[c] for c in AV_COLUMNS} if avs else {}, events)
+
+
+def _mean(x: np.ndarray) -> float:
+    """The mean of the values that are not NaN, as pandas' ``Series.mean`` takes it (NaN as 0 in
+    the sum, divided by their count); NaN for none."""
+    x = np.asarray(x, float)
+    nan = np.isnan(x)
+    n = len(x) - int(nan.sum())
+    return float((np.where(nan, 0.0, x) if n < len(x) else x).sum() / n) if n else np.nan
+
+
+def interaction(cfg: Config, rec: Recording | Columns, ped: int = 0, episode: _Episode | None = None) -> dict:
+    """The interaction row of pedestrian ``ped`` of one recording (see the module docstring);
+    ``episode``: the recording's ``_Episode`` when several of its pedestrians are asked for.
 
     Positions are tested in the pedestrian's own frame (``bmpc.frame``: the decision zone, the
     sidewalk, the AV lane they leave), distances to the AVs in the world."""
-    meta, avs, ev = rec.meta, rec.avs, rec.events
-    info = rec.peds.set_index("ped").loc[ped]
+    ep = episode if episode is not None else _Episode.of(rec)
+    meta, info = rec.meta, ep.info[ped]
     frame = Frame.of(cfg, str(info["side"]), int(info["direction"]))
-    track = rec.pedestrian[rec.pedestrian["ped"] == ped]
+    mine_track = ep.ped["ped"] == ped
     road, half_l, half_b = cfg.road, cfg.vehicle.length / 2, cfg.pedestrian.body_size / 2
-    t, px, py = track["t"].to_numpy(), track["x"].to_numpy(), track["y"].to_numpy()
+    t, px, py = (ep.ped[c][mine_track] for c in ("t", "x", "y"))
     lx, ly = frame.x(px), frame.y(py)  # as the paper's pedestrian
     walk_start = float(info["walk_start"])
     crossed = bool(np.isfinite(walk_start))
     exit_t = float(info["exit_t"])
     exit_t = exit_t if np.isfinite(exit_t) else float(t[-1])
     in_zone = (lx >= road.decision_zone_start) & (lx <= road.decision_zone_end) & (ly < road.near_curb_y)
-    n_events = len(ev)
-    mine_ev = ev[ev["ped"] == ped] if n_events else ev
+    ev = ep.events
+    mine_ev = ev["ped"] == ped if ev else None
     row = {
         "controller": meta["controller"],
         "index": int(meta["index"]),
@@ -92,60 +160,66 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
         "crossed": crossed,
         "accepted_gap": float(info["accepted_gap"]),
         "walk_start": walk_start,
-        "n_avs": int(meta["n_avs"]),
-        "avs_passing": 0,
-        "close_passes": 0,
-        "time_capped": bool(meta["time_capped"]),
-        "collisions": int((mine_ev["kind"] == "collision").sum()) if n_events else 0,
-        "fallbacks": int((ev["kind"] == "fallback").sum()) if n_events else 0,
-        "emergencies": int((ev["kind"] == "emergency").sum()) if n_events else 0,  # safety.emergency_brake
-        "control_steps": len(avs),  # one plan per AV and step
-        "av_overlaps": int((ev["kind"] == "av_overlap").sum()) if n_events else 0,
-        "max_windows": int(avs["windows"].max()) if "windows" in avs and len(avs) else 0,
-        "max_combinations": int(avs["combinations"].max()) if "combinations" in avs and len(avs) else 0,
-    }
-    if avs.empty or not len(t):
+    } | ep.fields
+    if ev:
+        row["collisions"] = int((mine_ev & (ev["kind"] == "collision")).sum())
+    avs = ep.avs
+    if not avs or not len(t):
         return row
-    ped_at = pd.Series(np.arange(len(t)), index=np.round(t, 6))
-    k = ped_at.reindex(np.round(avs["t"].to_numpy(), 6)).to_numpy()
-    seen = np.isfinite(k)  # the AV steps at the pedestrian's instants, as numpy columns
-    k = k[seen].astype(int)
-    s_av, s_t, s_x = (avs[c].to_numpy()[seen] for c in ("av", "t", "x"))
-    dist = stepwise_distance(cfg, s_av, s_t, s_x, px[k], py[k])  # swept
+    # the AV steps at the pedestrian's instants (each instant once), as numpy columns
+    at_t, av_t = np.round(t, 6), np.round(avs["t"], 6)
+    by_t = np.argsort(at_t, kind="stable")
+    pos = by_t[np.minimum(np.searchsorted(at_t[by_t], av_t), len(at_t) - 1)]
+    seen = at_t[pos] == av_t
+    k = pos[seen]
+    s_av, s_t, s_x, s_v = (avs[c][seen] for c in ("av", "t", "x", "v"))
     passed = s_x + half_l < px[k]
     if not len(k):
         return row
+    on_road = close_pass_candidates(cfg, s_v, py[k])
+    pool = in_zone[k] if in_zone[k].any() else np.ones(len(k), bool)
+    at_walk = np.isclose(s_t, walk_start) & ~passed if crossed else np.zeros(len(k), bool)
+
+    def swept(rows: np.ndarray) -> np.ndarray:  # the costly part: only the rows that use it, in one call
+        return stepwise_distance(cfg, s_av, s_t, s_x, px[k], py[k], rows=rows)
+
+    # the AV: at a walk the nearest one not yet past (no distances needed), else the nearest one
+    # (without a crossing, the nearest in the zone): then the distances for the close passes too
+    dist = None if at_walk.any() else swept(on_road | (np.ones(len(k), bool) if crossed else pool))
     row["avs_passing"] = count_passing(s_av, s_t, passed, exit_t)
-    row["close_passes"] = count_close_passes(cfg, s_av, dist, avs["v"].to_numpy()[seen], py[k])
     entered = t[in_zone]
     zone_entry = _first(entered, float(t[0]))
     if crossed:
-        at_walk = np.isclose(s_t, walk_start) & ~passed
-        av = int(s_av[at_walk][np.argmin(s_x[at_walk])]) if at_walk.any() else int(s_av[np.argmin(dist)])
+        av = int(s_av[at_walk][np.argmin(s_x[at_walk])]) if dist is None else int(s_av[np.argmin(dist)])
         origin = walk_start
         left = t[(t > walk_start) & (ly - half_b > frame.lane_y(cfg)[1])]
         end_ped = _first(left, float(t[-1]))
     else:
-        pool = in_zone[k] if in_zone[k].any() else np.ones(len(k), bool)
         av = int(s_av[pool][np.argmin(dist[pool])])
         origin = zone_entry
         end_ped = _first(t[(t > zone_entry) & (lx > road.decision_zone_end)], float(t[-1]))
     t_start = origin
-    if REGISTRY[meta["controller"]].predicts and n_events:
-        pred = mine_ev.loc[(mine_ev["kind"] == "walk_predicted") & (mine_ev["av"] == av), "t"]
+    if REGISTRY[meta["controller"]].predicts and ev:
+        pred = ev["t"][mine_ev & (ev["kind"] == "walk_predicted") & (ev["av"] == av)]
         if len(pred):
             t_start = min(t_start, float(pred.min()))
     own = s_av == av
     mine = seen.copy()
     mine[seen] = own  # the interacting AV's rows of avs
-    m_t, m_passed, m_dist = s_t[own], passed[own], dist[own]
+    m_t, m_passed = s_t[own], passed[own]
     # crossing, the window ends when the pedestrian has left the lane or the AV has passed them
     t_end = min(end_ped, _first(m_t[m_passed & (m_t >= t_start)], np.inf)) if crossed else end_ped
     t_end = max(t_end, t_start)
     window = (m_t >= t_start - 1e-9) & (m_t <= t_end + 1e-9)
     if not window.any():  # the AV was not on the road in that window: take its nearest step
         window = np.arange(len(m_t)) == int(np.argmin(np.abs(m_t - t_start)))
-    col = {c: avs[c].to_numpy()[mine] for c in ("v", "a", "jerk", "arrival_t", "solve_time_s")}
+    if dist is None:  # the close passes' distances and d_ped's (the window's)
+        in_window = np.zeros(len(k), bool)
+        in_window[np.flatnonzero(own)[window]] = True
+        dist = swept(on_road | in_window)
+    row["close_passes"] = count_close_passes(cfg, s_av[on_road], dist[on_road], s_v[on_road], py[k][on_road])
+    m_dist = dist[own]
+    col = {c: avs[c][mine] for c in ("v", "a", "jerk", "arrival_t", "solve_time_s")}
     arrival = float(col["arrival_t"][0])
     row.update(
         {
@@ -157,11 +231,11 @@ def interaction(cfg: Config, rec: Recording, ped: int = 0) -> dict:
             "t_des": arrival - origin if np.isfinite(arrival) else np.nan,
             "t_des_window": arrival - t_start if np.isfinite(arrival) else np.nan,
             "d_ped": float(m_dist[window].min()) if crossed else np.nan,
-            "v_m": float(pd.Series(col["v"][window]).mean()),
-            "a_m": float(pd.Series(col["a"][window]).mean()),
-            "j_m": float(pd.Series(np.abs(col["jerk"][window])).mean()),
+            "v_m": _mean(col["v"][window]),
+            "a_m": _mean(col["a"][window]),
+            "j_m": _mean(np.abs(col["jerk"][window])),
             "slow_lead": slow_lead(m_t, col["a"], walk_start) if crossed else np.nan,
-            "solve_ms_mean": float(pd.Series(col["solve_time_s"]).mean() * 1e3),
+            "solve_ms_mean": _mean(col["solve_time_s"]) * 1e3,
         }
     )
     return row
@@ -182,12 +256,18 @@ def count_passing(av: np.ndarray, t: np.ndarray, passed: np.ndarray, exit_t: flo
     return int((~passed[starts] & np.logical_or.reduceat(passed, starts)).sum())
 
 
+def close_pass_candidates(cfg: Config, v: np.ndarray, ped_y: np.ndarray) -> np.ndarray:
+    """Mask of the AV steps that are a close pass if near enough: the pedestrian on the road, the
+    AV faster than CLOSE_PASS_SPEED."""
+    road = cfg.road
+    on_road = (np.asarray(ped_y) >= road.near_curb_y) & (np.asarray(ped_y) <= road.far_curb_y)
+    return on_road & (np.asarray(v) > CLOSE_PASS_SPEED)
+
+
 def close_pass_steps(cfg: Config, dist: np.ndarray, v: np.ndarray, ped_y: np.ndarray) -> np.ndarray:
     """Mask of the AV steps that are a close pass (see the module docstring): the pedestrian on the
     road, the AV within CLOSE_PASS_DISTANCE of them at more than CLOSE_PASS_SPEED."""
-    road = cfg.road
-    on_road = (np.asarray(ped_y) >= road.near_curb_y) & (np.asarray(ped_y) <= road.far_curb_y)
-    return on_road & (np.asarray(dist) <= CLOSE_PASS_DISTANCE) & (np.asarray(v) > CLOSE_PASS_SPEED)
+    return close_pass_candidates(cfg, v, ped_y) & (np.asarray(dist) <= CLOSE_PASS_DISTANCE)
 
 
 def count_close_passes(cfg: Config, av: np.ndarray, dist: np.ndarray, v: np.ndarray, ped_y: np.ndarray) -> int:

@@ -13,6 +13,7 @@ import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -20,7 +21,7 @@ import pandas as pd
 from bmpc.analysis.definitions import interactions
 from bmpc.config import Config
 from bmpc.errors import InputError
-from bmpc.record import MANIFEST, PREDICTION_STRIDE, RECORDINGS, Recording, read, read_geometry, read_manifest
+from bmpc.record import MANIFEST, PREDICTION_STRIDE, RECORDINGS, Columns, Recording, config_of, read_columns, read_geometry, read_manifest
 
 
 @dataclass
@@ -125,69 +126,86 @@ READ_WORKERS = 2  # processes that read a large run's recordings (decoding and m
 PARALLEL_FROM = 64  # recordings: fewer are read in this process (a worker's start-up costs more)
 
 
-def _read_one(run_dir: Path, path: Path) -> tuple[Recording | None, list[dict], str | None]:
-    """One recording and its interaction rows, or (None, [], why it is left out)."""
+class _Read(NamedTuple):
+    """What a worker sends back for one recording: little unless the per-step frames are asked for."""
+
+    path: Path
+    meta: dict | None  # None: left out (``why``)
+    rows: list[dict]  # its interaction rows
+    decisions: dict[str, np.ndarray] | None  # its rows of ``Run.decisions`` as columns (None: no decision)
+    rec: Recording | None  # the recording itself (``steps``)
+    why: str | None = None
+
+
+def _read_one(run_dir: Path, path: Path, steps: bool = True) -> _Read:
+    """One recording's interaction rows and decisions (``steps``: and the recording), or why it is
+    left out."""
     try:
-        rec = read(path)
+        cols = read_columns(path)
     except InputError as exc:
-        return None, [], f"skipping {exc}"
-    misplaced = misplacement(run_dir, path, rec.meta)
+        return _Read(path, None, [], None, None, f"skipping {exc}")
+    misplaced = misplacement(run_dir, path, cols.meta)
     if misplaced:
-        return None, [], f"leaving out {path}: {misplaced}"
-    return rec, list(interactions(rec.config, rec)), None
+        return _Read(path, None, [], None, None, f"leaving out {path}: {misplaced}")
+    return _Read(path, cols.meta, interactions(cols.config, cols), _decisions_of(cols), cols.frames() if steps else None)
 
 
-def _read_all(run_dir: Path, files: list[Path], workers: int) -> Iterator[tuple[Recording | None, list[dict], str | None]]:
+def _read_all(run_dir: Path, files: list[Path], workers: int, steps: bool) -> Iterator[_Read]:
     """``_read_one`` for every file, in order: in ``workers`` processes for a large run."""
     if workers < 2 or len(files) < PARALLEL_FROM:
-        yield from (_read_one(run_dir, path) for path in files)
+        yield from (_read_one(run_dir, path, steps) for path in files)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        yield from pool.map(functools.partial(_read_one, run_dir), files, chunksize=8)
+        yield from pool.map(functools.partial(_read_one, run_dir, steps=steps), files, chunksize=8)
 
 
 def load_run(
-    run_dir: Path, config_hash: str | None = None, progress: Callable[[int, int], None] | None = None, workers: int = READ_WORKERS
+    run_dir: Path,
+    config_hash: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    workers: int = READ_WORKERS,
+    steps: bool = True,
 ) -> Run:
     """Read every recording of a run (a large run in ``workers`` processes; the result does not
-    depend on how many); bad files are skipped with a warning naming them."""
+    depend on how many); bad files are skipped with a warning naming them. ``steps=False`` leaves
+    the per-step frames out (``avs``, ``pedestrians`` and ``events`` empty): what ``bmpc report``
+    reads, the interactions, decisions and episodes the same."""
     files = find_recordings(run_dir)
-    recs, rows_of, skipped = [], [], []
-    for i, (path, (rec, rows, why)) in enumerate(zip(files, _read_all(Path(run_dir), files, workers), strict=True)):
-        if rec is None:
-            warnings.warn(why, stacklevel=2)
-            skipped.append(str(path))
+    reads, skipped = [], []
+    for i, got in enumerate(_read_all(Path(run_dir), files, workers, steps)):
+        if got.meta is None:
+            warnings.warn(got.why, stacklevel=2)
+            skipped.append(str(got.path))
         else:
-            recs.append(rec)
-            rows_of.append(rows)
+            reads.append(got)
         if progress:
             progress(i + 1, len(files))
-    if not recs:
+    if not reads:
         raise InputError(f"{run_dir}: none of the {len(files)} recordings could be read")
-    n_read = len(recs)
-    hashes = pd.Series([r.meta["config_hash"] for r in recs]).value_counts()
+    n_read = len(reads)
+    hashes = pd.Series([r.meta["config_hash"] for r in reads]).value_counts()
     if config_hash is None and len(hashes) > 1:
         listing = ", ".join(f"{h} ({n} recordings)" for h, n in hashes.items())
         raise InputError(f"{run_dir}: recordings from different configurations are mixed: {listing}; choose one with --config-hash")
     chosen = config_hash if config_hash is not None else hashes.index[0]
     if chosen not in hashes.index:
         raise InputError(f"--config-hash {chosen}: no recording in {run_dir} has it (found {', '.join(hashes.index)})")
-    keep = [r.meta["config_hash"] == chosen for r in recs]
-    recs, rows_of = [r for r, k in zip(recs, keep, strict=True) if k], [x for x, k in zip(rows_of, keep, strict=True) if k]
-    groups = pd.Series([provenance(r.meta) for r in recs]).value_counts()
+    reads = [r for r in reads if r.meta["config_hash"] == chosen]
+    groups = pd.Series([provenance(r.meta) for r in reads]).value_counts()
     if len(groups) > 1:  # one configuration, but several seeds or models: never mixed
         listing = "; ".join(f"seed {seed}, model {model[:12]} ({n} recordings)" for (seed, model), n in groups.items())
         raise InputError(f"{run_dir}: recordings of config {chosen} come from different seeds or models: {listing}")
-    cfg = recs[0].config
-    rows = [row for part in rows_of for row in part]  # each from its own (equal) configuration
-    av_steps = pd.concat([_keyed(r, r.avs) for r in recs], ignore_index=True)
+    cfg = config_of(reads[0].meta)
+    rows = [row for r in reads for row in r.rows]  # each from its own (equal) configuration
     frame = pd.DataFrame(rows).sort_values(["controller", "index", "ped"], ignore_index=True)
-    seed, model = provenance(recs[0].meta)
-    episodes = pd.DataFrame([_episode_row(r.meta) for r in recs])
-    pedestrians = pd.concat([_keyed(r, r.pedestrian) for r in recs], ignore_index=True)
+    seed, model = provenance(reads[0].meta)
+    episodes = pd.DataFrame([_episode_row(r.meta) for r in reads])
+    recs = [r.rec for r in reads if r.rec is not None]
+    av_steps = pd.concat([_keyed(r, r.avs) for r in recs], ignore_index=True) if steps else pd.DataFrame()
+    pedestrians = pd.concat([_keyed(r, r.pedestrian) for r in recs], ignore_index=True) if steps else pd.DataFrame()
     events = pd.concat([_keyed(r, r.events) for r in recs if len(r.events)] or [pd.DataFrame()], ignore_index=True)
     manifest = read_manifest(run_dir) if (Path(run_dir) / MANIFEST).exists() else None
     return Run(
@@ -195,7 +213,7 @@ def load_run(
         chosen,
         frame,
         av_steps,
-        decisions(recs),
+        _decisions([r.decisions for r in reads if r.decisions is not None]),
         skipped,
         seed,
         model,
@@ -204,7 +222,7 @@ def load_run(
         pedestrians,
         events,
         manifest,
-        [r.path for r in recs],
+        [r.path for r in reads],
     )
 
 
@@ -227,25 +245,29 @@ def provenance(meta: dict) -> tuple[int, str]:
     return int(meta["seed"]), str(meta.get("model_sha256", "unknown"))
 
 
-def decisions(recs: list[Recording]) -> pd.DataFrame:
-    """The gaps offered to pedestrians deciding in the zone (the ``decision`` events), accepted or not."""
-    parts = []
-    for r in recs:
-        ev = r.events
-        d = ev[ev["kind"] == "decision"] if len(ev) else ev
-        if len(d):
-            parts.append(
-                pd.DataFrame(
-                    {
-                        "controller": r.meta["controller"],
-                        "index": int(r.meta["index"]),
-                        "ped": d["ped"].to_numpy(dtype=int),
-                        "t": d["t"].to_numpy(dtype=float),
-                        "gap": d["value"].to_numpy(dtype=float),
-                        "accepted": d["accepted"].to_numpy(dtype=bool),
-                    }
-                )
-            )
+DECISION_COLUMNS = ("controller", "index", "ped", "t", "gap", "accepted")
+
+
+def _decisions_of(cols: Columns) -> dict[str, np.ndarray] | None:
+    """The gaps offered to pedestrians deciding in the zone (the ``decision`` events) of one
+    recording, accepted or not, as the columns of ``Run.decisions``; None without any."""
+    d = cols.events("decision")
+    if not d:
+        return None
+    n = len(d["t"])
+    return {
+        "controller": np.full(n, cols.meta["controller"], dtype=object),
+        "index": np.full(n, int(cols.meta["index"])),
+        "ped": d["ped"].astype(int),
+        "t": d["t"].astype(float),
+        "gap": d["value"].astype(float),
+        "accepted": d["accepted"].astype(bool),
+    }
+
+
+def _decisions(parts: list[dict[str, np.ndarray]]) -> pd.DataFrame:
+    """``Run.decisions`` from the recordings' ``_decisions_of``: one frame, in time order per episode."""
     if not parts:
-        return pd.DataFrame(columns=["controller", "index", "ped", "t", "gap", "accepted"])
-    return pd.concat(parts, ignore_index=True).sort_values(["controller", "index", "t", "ped"], ignore_index=True)
+        return pd.DataFrame(columns=list(DECISION_COLUMNS))
+    frame = pd.DataFrame({c: np.concatenate([p[c] for p in parts]) for c in DECISION_COLUMNS})
+    return frame.sort_values(["controller", "index", "t", "ped"], ignore_index=True)

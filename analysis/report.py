@@ -62,7 +62,7 @@ def make_report(run_dir: Path, config_hash: str | None = None, progress: Callabl
 def _make_report(run_dir: Path, config_hash: str | None, progress: Callable[[int, int], None] | None) -> Report:
     incomplete = missing_episodes(run_dir)
     t0 = time.perf_counter()
-    run = frames_mod.load_run(run_dir, config_hash, progress)
+    run = frames_mod.load_run(run_dir, config_hash, progress, steps=False)  # the report uses the interactions and decisions
     read_s = time.perf_counter() - t0
     frame = run.interactions
     t3 = table3(frame, run.decisions, run.config.traffic.min_time_gap, run.config.safety.emergency_brake)

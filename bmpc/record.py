@@ -524,7 +524,7 @@ class Recording:
     @property
     def config(self) -> Config:
         """The configuration the episode ran with (its metadata's ``config``)."""
-        return from_dict(json.loads(self.meta["config"]))
+        return config_of(self.meta)
 
 
 def _column(batch: pa.RecordBatch, name: str) -> np.ndarray:
@@ -554,12 +554,90 @@ def _table(parts: list[dict[str, np.ndarray]], first: str, columns: list[str] | 
     return pd.DataFrame({n: np.concatenate([part[n] for part in parts]) for n in names})
 
 
+def _flat(col: pa.ChunkedArray) -> np.ndarray:
+    """A whole table's column as one numpy array (``_column``'s conversions, once per table)."""
+    if pa.types.is_duration(col.type):
+        return pc.cast(col, pa.int64()).to_numpy() / 1e9
+    if pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
+        return pc.list_flatten(col).to_numpy()
+    return col.to_numpy()
+
+
+def _stacked(ids: list[int], batches: list[pa.RecordBatch], first: str) -> dict[str, np.ndarray]:
+    """The chunks of one kind (one per pedestrian or AV, ``ids``) as one set of columns: the
+    entity's id as ``first``, then the chunks' columns named as ``_columns`` names them. Chunks of
+    one kind share their schema; should one differ, pyarrow unifies them (missing values null)."""
+    try:
+        table = pa.Table.from_batches(batches)
+    except pa.ArrowInvalid:
+        table = pa.concat_tables([pa.Table.from_batches([b]) for b in batches], promote_options="default")
+    out = {first: np.repeat(np.asarray(ids, dtype=np.int64), [b.num_rows for b in batches])}
+    for name in table.schema.names:
+        if not name.startswith("rerun."):
+            out["t" if name == TIMELINE else name.split(":")[-1]] = _flat(table.column(name))
+    return out
+
+
+def _sorted(cols: dict[str, np.ndarray], *keys: str) -> dict[str, np.ndarray]:
+    """The columns' rows in order of ``keys`` (the first the primary key)."""
+    order = np.lexsort(tuple(cols[k] for k in reversed(keys)))
+    return {k: v[order] for k, v in cols.items()}
+
+
 ANALYSED = [f"/{EPISODE}", f"/{PEDS}/**", f"/{AVS}/**", f"/{EVENTS}/**"]  # what ``read`` decodes
+
+
+@dataclass
+class Columns:
+    """One recording's analysed entities as numpy columns (``read_columns``), named as the frames
+    of ``Recording`` name them: what ``read`` makes its frames of, and what the report's
+    definitions read (``bmpc.analysis.definitions``), without building a frame."""
+
+    path: Path
+    meta: dict
+    pedestrian: dict[str, np.ndarray]  # ped, t, x, y, vx, vy, state, est_x, ..., by (ped, t)
+    avs: dict[str, np.ndarray]  # av, t, x, v, a, ..., by (av, t); empty: no AV steps
+    peds: dict[str, np.ndarray]  # ped and PED_INFO, by ped
+    event_parts: list[dict[str, np.ndarray]]  # kind, t, av, ped, value (decisions: accepted), one part per chunk
+
+    @property
+    def config(self) -> Config:
+        return config_of(self.meta)
+
+    def events(self, kind: str | None = None) -> dict[str, np.ndarray]:
+        """The events (of ``kind``) as columns kind, t, av, ped, value (and accepted, for decisions
+        only); empty without any."""
+        parts = [p for p in self.event_parts if kind is None or p["kind"][0] == kind]
+        if not parts:
+            return {}
+        names = [n for n in parts[0] if all(n in p for p in parts)]
+        return {n: np.concatenate([p[n] for p in parts]) for n in names}
+
+    def frames(self) -> Recording:
+        """The recording as ``read`` gives it: one frame per table."""
+        avs = pd.DataFrame(self.avs) if self.avs else pd.DataFrame()
+        events = _table(self.event_parts, "kind", ["kind", "t", "av", "ped", "value"])
+        return Recording(self.path, self.meta, pd.DataFrame(self.pedestrian), avs, events, pd.DataFrame(self.peds))
+
+
+def config_of(meta: dict) -> Config:
+    """The configuration a recording ran with, from its metadata's ``config``."""
+    return _parsed_config(meta["config"])
+
+
+@functools.lru_cache(maxsize=8)
+def _parsed_config(text: str) -> Config:  # a run's recordings share one configuration: parsed once (it is frozen)
+    return from_dict(json.loads(text))
 
 
 def read(path: Path) -> Recording:
     """Read one recording written by ``encode``; a truncated or foreign file is an InputError.
     Only the entities the analysis uses are decoded (the scene, boxes and plots are for the viewer)."""
+    return read_columns(path).frames()
+
+
+def read_columns(path: Path) -> Columns:
+    """``read``'s columns, before any frame is built (the same errors)."""
     from rerun.chunk import RrdReader
 
     path = Path(path)
@@ -573,26 +651,26 @@ def read(path: Path) -> Recording:
         raise
     except Exception as exc:  # rerun raises several types for unreadable files
         raise InputError(f"{path}: not a readable Rerun recording ({type(exc).__name__})") from None
-    parts: dict[str, list[dict[str, np.ndarray]]] = {"true": [], "estimate": [], "info": [], AVS: [], EVENTS: []}
+    kinds: dict[str, tuple[list[int], list[pa.RecordBatch]]] = {"true": ([], []), "estimate": ([], []), "info": ([], []), AVS: ([], [])}
+    event_parts: list[dict[str, np.ndarray]] = []
     meta: dict | None = None
-    for ch in chunks:
+    for ch in chunks:  # one chunk per entity: each kind's chunks are converted together, once
         entity = ch.entity_path.lstrip("/")
         head, *rest = entity.split("/")
         if entity == EPISODE:
             row = {k: v[0] for k, v in _columns(ch.to_record_batch()).items()}
             meta = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
-        elif head == PEDS and len(rest) == 2 and rest[1] in parts:
-            cols = _columns(ch.to_record_batch())
-            parts[rest[1]].append({"ped": np.full(len(next(iter(cols.values()))), int(rest[0])), **cols})
+        elif head == PEDS and len(rest) == 2 and rest[1] in kinds:
+            kinds[rest[1]][0].append(int(rest[0]))
+            kinds[rest[1]][1].append(ch.to_record_batch())
         elif head == AVS:
-            cols = _columns(ch.to_record_batch())
-            cols = {("state" if k == AV_STATE_FIELD else k): v for k, v in cols.items()}
-            parts[AVS].append({"av": np.full(len(cols["t"]), int(rest[0])), **cols})
+            kinds[AVS][0].append(int(rest[0]))
+            kinds[AVS][1].append(ch.to_record_batch())
         elif head == EVENTS:
             batch = ch.to_record_batch()
             if "value" in batch.schema.names:  # the AnyValues half; the TextLog half is for the viewer
                 cols = _columns(batch)
-                parts[EVENTS].append({"kind": np.full(len(cols["t"]), rest[0], dtype=object), **cols})
+                event_parts.append({"kind": np.full(len(cols["t"]), rest[0], dtype=object), **cols})
     if meta is None or "config_hash" not in meta:
         raise InputError(f"{path}: not a bmpc recording (no '{EPISODE}' entity)")
     version = meta.get("schema_version", 1)
@@ -601,20 +679,21 @@ def read(path: Path) -> Recording:
             f"{path}: recording schema version {version}, this bmpc reads version {SCHEMA_VERSION}; "
             "re-run `bmpc simulate` into a new folder"
         )
-    if not parts["true"] or not parts["estimate"] or not parts["info"]:
+    if not kinds["true"][1] or not kinds["estimate"][1] or not kinds["info"][1]:
         raise InputError(f"{path}: recording has no pedestrian data (truncated?)")
-    true = _table(parts["true"], "ped")
-    est = _table(parts["estimate"], "ped").add_prefix("est_").rename(columns={"est_t": "t", "est_ped": "ped"})
-    same_rows = len(true) == len(est) and all((true[k].to_numpy() == est[k].to_numpy()).all() for k in ("ped", "t"))
-    if same_rows:
-        ped = pd.concat([true, est.drop(columns=["ped", "t"])], axis=1)  # logged together, step by step: the merge's rows
-        ped = ped.sort_values(["ped", "t"], ignore_index=True, kind="stable")
-    else:
-        ped = true.merge(est, on=["ped", "t"], how="outer").sort_values(["ped", "t"], ignore_index=True)
-    peds = _table(parts["info"], "ped").sort_values("ped", ignore_index=True)
-    avs = _table(parts[AVS], "av").sort_values(["av", "t"], ignore_index=True) if parts[AVS] else pd.DataFrame()
-    events = _table(parts[EVENTS], "kind", ["kind", "t", "av", "ped", "value"])
-    return Recording(path, meta, ped, avs, events, peds)
+    true, est = _stacked(*kinds["true"], "ped"), _stacked(*kinds["estimate"], "ped")
+    if len(true["t"]) == len(est["t"]) and all((true[k] == est[k]).all() for k in ("ped", "t")):
+        # logged together, step by step: the merge's rows
+        ped = _sorted(true | {f"est_{k}": v for k, v in est.items() if k not in ("ped", "t")}, "ped", "t")
+    else:  # an outer merge on (ped, t)
+        est_frame = pd.DataFrame(est).add_prefix("est_").rename(columns={"est_t": "t", "est_ped": "ped"})
+        merged = pd.DataFrame(true).merge(est_frame, on=["ped", "t"], how="outer").sort_values(["ped", "t"], ignore_index=True)
+        ped = {c: merged[c].to_numpy() for c in merged.columns}
+    peds = _sorted(_stacked(*kinds["info"], "ped"), "ped")
+    avs = {}
+    if kinds[AVS][1]:
+        avs = _sorted({("state" if k == AV_STATE_FIELD else k): v for k, v in _stacked(*kinds[AVS], "av").items()}, "av", "t")
+    return Columns(path, meta, ped, avs, peds, event_parts)
 
 
 @dataclass

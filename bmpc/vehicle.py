@@ -92,28 +92,37 @@ def swept_distance(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.nd
     """The smallest footprint distance over such a step [m] (0 if they touch at any moment). The
     distance is convex in the step's fraction (the relative motion is linear), so a golden-section
     search finds its minimum."""
+    x0, px0, py0 = np.asarray(av_x0), np.asarray(ped0[0]), np.asarray(ped0[1])
+    dx, dpx, dpy = np.asarray(av_x1) - av_x0, np.asarray(ped1[0]) - px0, np.asarray(ped1[1]) - py0  # once, not per evaluation
+    shape = np.broadcast_shapes(*(np.shape(v) for v in (x0, dx, px0, dpx, py0, dpy)))
+    flat = [np.broadcast_to(v, shape).ravel() for v in (x0, dx, px0, dpx, py0, dpy)]
+    n = flat[0].size
+    twice = [np.concatenate([v, v]) for v in flat]
 
-    def at(s):
-        return footprint_distance(
-            cfg,
-            np.asarray(av_x0) + s * (np.asarray(av_x1) - av_x0),
-            *(np.asarray(p0) + s * (np.asarray(p1) - p0) for p0, p1 in zip(ped0, ped1, strict=True)),
-        )
+    def at(s, u):  # two fractions per row in one evaluation: the same numbers, half the numpy calls
+        x0, dx, px0, dpx, py0, dpy = twice
+        f = np.concatenate([s, u])
+        both = footprint_distance(cfg, x0 + f * dx, px0 + f * dpx, py0 + f * dpy)
+        return both[:n], both[n:]
 
     g = (np.sqrt(5.0) - 1.0) / 2.0
-    a, b = np.zeros(np.shape(av_x0)), np.ones(np.shape(av_x0))
+    a, b = np.zeros(n), np.ones(n)
     for _ in range(GOLDEN_STEPS):
         c, d = b - g * (b - a), a + g * (b - a)
-        left = at(c) <= at(d)
+        at_c, at_d = at(c, d)
+        left = at_c <= at_d
         a, b = np.where(left, a, c), np.where(left, d, b)
-    best = np.minimum(np.minimum(at(np.zeros_like(a)), at(np.ones_like(a))), at((a + b) / 2))
+    start, end = at(np.zeros(n), np.ones(n))
+    middle = at((a + b) / 2, (a + b) / 2)[0]
+    best = np.minimum(np.minimum(start, end), middle).reshape(shape)
     return np.where(swept_overlap(cfg, av_x0, av_x1, ped0, ped1), 0.0, best)
 
 
-def stepwise_distance(cfg: Config, av, t, av_x, ped_x, ped_y) -> np.ndarray:
+def stepwise_distance(cfg: Config, av, t, av_x, ped_x, ped_y, rows=None) -> np.ndarray:
     """Per recorded step (rows of any order; ``av`` ids, times ``t``), the smallest footprint
     distance over the step that ended there: swept from the same AV's row one ``dt`` earlier, the
-    instant's distance where there is none (an AV's first step)."""
+    instant's distance where there is none (an AV's first step). With ``rows`` (a mask of the
+    rows), only those rows' distances (each the same as over all rows), NaN for the others."""
     av, t = np.asarray(av), np.asarray(t, float)
     ax, px, py = (np.asarray(a, float) for a in (av_x, ped_x, ped_y))
     order = np.lexsort((t, av))
@@ -121,8 +130,13 @@ def stepwise_distance(cfg: Config, av, t, av_x, ped_x, ped_y) -> np.ndarray:
     prev = np.r_[0, np.arange(len(order) - 1)] if len(order) else np.zeros(0, int)
     linked = (a_s[prev] == a_s) & np.isclose(t_s - t_s[prev], cfg.dt) & (np.arange(len(order)) > 0)
     p = np.where(linked, prev, np.arange(len(order)))
-    out = np.empty(len(order))
-    out[order] = swept_distance(cfg, x_s[p], x_s, (px_s[p], py_s[p]), (px_s, py_s))
+    if rows is None:
+        out = np.empty(len(order))
+        out[order] = swept_distance(cfg, x_s[p], x_s, (px_s[p], py_s[p]), (px_s, py_s))
+        return out
+    want = np.asarray(rows, bool)[order]
+    p, out = p[want], np.full(len(order), np.nan)
+    out[order[want]] = swept_distance(cfg, x_s[p], x_s[want], (px_s[p], py_s[p]), (px_s[want], py_s[want]))
     return out
 
 

@@ -7,6 +7,7 @@ import pytest
 import bmpc
 from bmpc import record
 from bmpc.analysis import frames
+from bmpc.analysis.definitions import interactions
 from bmpc.config import load_config
 from bmpc.pedestrian.gap_model import save_model
 from bmpc.sim.episode import run_episode
@@ -30,6 +31,11 @@ def test_an_episode_log_gives_the_frames_its_recording_gives(model, tmp_path):
         for name in ("pedestrian", "avs", "events", "peds"):
             pd.testing.assert_frame_equal(getattr(frames, name), getattr(rec, name), check_exact=True)
         assert frames.path is None and frames.meta["index"] == 2
+        # the definitions read the recording's columns as they read its frames: the same rows
+        columns = record.read_columns(path)
+        by_columns, by_frames = (pd.DataFrame(interactions(cfg, r)) for r in (columns, frames))
+        assert len(by_columns) == 3 and by_columns["crossed"].any()
+        pd.testing.assert_frame_equal(by_columns, by_frames, check_exact=True)
 
 
 def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path, monkeypatch):
@@ -67,6 +73,13 @@ def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path, monkeyp
     for name in ("interactions", "episodes", "avs", "pedestrians", "events", "decisions"):
         pd.testing.assert_frame_equal(getattr(two, name), getattr(one, name), check_exact=True)
     pd.testing.assert_frame_equal(one.interactions, run.interactions)
+    # what the report reads: no per-step frames, the same tables it uses
+    with pytest.warns(UserWarning, match="skipping .*bad.rrd"):
+        lean = frames.load_run(tmp_path / "run", workers=2, steps=False)
+    assert lean.avs.empty and lean.pedestrians.empty and lean.events.empty and lean.paths == one.paths
+    for name in ("interactions", "episodes", "decisions"):
+        pd.testing.assert_frame_equal(getattr(lean, name), getattr(one, name), check_exact=True)
+    assert len(one.decisions) and lean.config == one.config and lean.skipped == one.skipped
 
 
 def test_scenarios_returns_the_table_it_writes(model, tmp_path):

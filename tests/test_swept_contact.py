@@ -83,6 +83,18 @@ def test_stepwise_distance_links_each_avs_steps_only():
     d = stepwise_distance(CFG, av, t, x, np.zeros(4), np.full(4, Y))
     assert d[1] == 0.0 and d[0] > 0 and d[3] > 10
     assert np.isclose(d[2], footprint_distance(CFG, 20.0, 0.0, Y))  # a first step: the instant's distance
+    some = np.array([False, True, False, True])  # only some rows: the same numbers there, NaN elsewhere
+    part = stepwise_distance(CFG, av, t, x, np.zeros(4), np.full(4, Y), rows=some)
+    assert np.isnan(part[~some]).all() and (part[some] == d[some]).all()
+
+
+def test_swept_distance_of_many_steps_is_each_steps_own():
+    rng = np.random.default_rng(3)
+    x0, x1 = rng.uniform(-10, 10, 50), rng.uniform(-10, 10, 50)
+    p0, p1 = (rng.uniform(-3, 3, 50), rng.uniform(-2, 6, 50)), (rng.uniform(-3, 3, 50), rng.uniform(-2, 6, 50))
+    many = swept_distance(CFG, x0, x1, p0, p1)
+    one_by_one = [float(swept_distance(CFG, x0[i], x1[i], (p0[0][i], p0[1][i]), (p1[0][i], p1[1][i]))) for i in range(50)]
+    assert many.shape == (50,) and (many == np.array(one_by_one)).all() and (many == 0).any() and (many > 0).any()
 
 
 def test_a_coarse_step_does_not_hide_a_collision(model):
