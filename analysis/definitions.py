@@ -43,7 +43,7 @@ import pandas as pd
 from bmpc.config import Config
 from bmpc.controllers import REGISTRY
 from bmpc.frame import Frame
-from bmpc.record import Columns, Recording
+from bmpc.record import AVS, Columns, Recording
 from bmpc.vehicle import stepwise_distance
 
 CLOSE_PASS_DISTANCE = 1.0  # [m]
@@ -67,6 +67,8 @@ def interactions(cfg: Config, rec: Recording | Columns) -> list[dict]:
 
 
 AV_COLUMNS = ("av", "t", "x", "v", "a", "jerk", "arrival_t", "solve_time_s")  # what the definitions read of the AV steps
+READS = {"true": ("x", "y"), AVS: (*AV_COLUMNS, "windows", "combinations")}
+"""All that ``interactions`` reads of a recording's steps (``bmpc.record.read_columns(path, READS)``)."""
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from bmpc.analysis.definitions import interactions
+from bmpc.analysis.definitions import READS, interactions
 from bmpc.config import Config
 from bmpc.errors import InputError
 from bmpc.record import MANIFEST, PREDICTION_STRIDE, RECORDINGS, Columns, Recording, config_of, read_columns, read_geometry, read_manifest
@@ -141,7 +141,7 @@ def _read_one(run_dir: Path, path: Path, steps: bool = True) -> _Read:
     """One recording's interaction rows and decisions (``steps``: and the recording), or why it is
     left out."""
     try:
-        cols = read_columns(path)
+        cols = read_columns(path, None if steps else READS)
     except InputError as exc:
         return _Read(path, None, [], None, None, f"skipping {exc}")
     misplaced = misplacement(run_dir, path, cols.meta)

@@ -45,6 +45,7 @@ import functools
 import itertools
 import json
 import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -563,18 +564,20 @@ def _flat(col: pa.ChunkedArray) -> np.ndarray:
     return col.to_numpy()
 
 
-def _stacked(ids: list[int], batches: list[pa.RecordBatch], first: str) -> dict[str, np.ndarray]:
+def _stacked(ids: list[int], batches: list[pa.RecordBatch], first: str, names: set[str] | None = None) -> dict[str, np.ndarray]:
     """The chunks of one kind (one per pedestrian or AV, ``ids``) as one set of columns: the
-    entity's id as ``first``, then the chunks' columns named as ``_columns`` names them. Chunks of
-    one kind share their schema; should one differ, pyarrow unifies them (missing values null)."""
+    entity's id as ``first``, then the chunks' columns named as ``_columns`` names them (only
+    ``names``, if given). Chunks of one kind share their schema; should one differ, pyarrow unifies
+    them (missing values null)."""
     try:
         table = pa.Table.from_batches(batches)
     except pa.ArrowInvalid:
         table = pa.concat_tables([pa.Table.from_batches([b]) for b in batches], promote_options="default")
     out = {first: np.repeat(np.asarray(ids, dtype=np.int64), [b.num_rows for b in batches])}
     for name in table.schema.names:
-        if not name.startswith("rerun."):
-            out["t" if name == TIMELINE else name.split(":")[-1]] = _flat(table.column(name))
+        named = "t" if name == TIMELINE else name.split(":")[-1]
+        if not name.startswith("rerun.") and (names is None or named in names):
+            out[named] = _flat(table.column(name))
     return out
 
 
@@ -636,8 +639,10 @@ def read(path: Path) -> Recording:
     return read_columns(path).frames()
 
 
-def read_columns(path: Path) -> Columns:
-    """``read``'s columns, before any frame is built (the same errors)."""
+def read_columns(path: Path, only: Mapping[str, Sequence[str]] | None = None) -> Columns:
+    """``read``'s columns, before any frame is built (the same errors). ``only``: per kind of
+    per-step entity (``"true"`` and ``"estimate"`` of the pedestrians, ``"avs"``), the only columns
+    to convert besides the id and ``t`` (a kind it leaves out: none); ``frames`` needs them all."""
     from rerun.chunk import RrdReader
 
     path = Path(path)
@@ -651,7 +656,7 @@ def read_columns(path: Path) -> Columns:
         raise
     except Exception as exc:  # rerun raises several types for unreadable files
         raise InputError(f"{path}: not a readable Rerun recording ({type(exc).__name__})") from None
-    kinds: dict[str, tuple[list[int], list[pa.RecordBatch]]] = {"true": ([], []), "estimate": ([], []), "info": ([], []), AVS: ([], [])}
+    kinds: dict[str, tuple[list[int], list[Chunk]]] = {"true": ([], []), "estimate": ([], []), "info": ([], []), AVS: ([], [])}
     event_parts: list[dict[str, np.ndarray]] = []
     meta: dict | None = None
     for ch in chunks:  # one chunk per entity: each kind's chunks are converted together, once
@@ -662,10 +667,10 @@ def read_columns(path: Path) -> Columns:
             meta = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
         elif head == PEDS and len(rest) == 2 and rest[1] in kinds:
             kinds[rest[1]][0].append(int(rest[0]))
-            kinds[rest[1]][1].append(ch.to_record_batch())
+            kinds[rest[1]][1].append(ch)
         elif head == AVS:
             kinds[AVS][0].append(int(rest[0]))
-            kinds[AVS][1].append(ch.to_record_batch())
+            kinds[AVS][1].append(ch)
         elif head == EVENTS:
             batch = ch.to_record_batch()
             if "value" in batch.schema.names:  # the AnyValues half; the TextLog half is for the viewer
@@ -681,7 +686,13 @@ def read_columns(path: Path) -> Columns:
         )
     if not kinds["true"][1] or not kinds["estimate"][1] or not kinds["info"][1]:
         raise InputError(f"{path}: recording has no pedestrian data (truncated?)")
-    true, est = _stacked(*kinds["true"], "ped"), _stacked(*kinds["estimate"], "ped")
+
+    def stacked(kind: str, first: str) -> dict[str, np.ndarray]:
+        ids, of_kind = kinds[kind]
+        names = None if only is None or kind == "info" else {first, "t", *only.get(kind, ())}
+        return _stacked(ids, [ch.to_record_batch() for ch in of_kind], first, names)
+
+    true, est = stacked("true", "ped"), stacked("estimate", "ped")
     if len(true["t"]) == len(est["t"]) and all((true[k] == est[k]).all() for k in ("ped", "t")):
         # logged together, step by step: the merge's rows
         ped = _sorted(true | {f"est_{k}": v for k, v in est.items() if k not in ("ped", "t")}, "ped", "t")
@@ -689,10 +700,10 @@ def read_columns(path: Path) -> Columns:
         est_frame = pd.DataFrame(est).add_prefix("est_").rename(columns={"est_t": "t", "est_ped": "ped"})
         merged = pd.DataFrame(true).merge(est_frame, on=["ped", "t"], how="outer").sort_values(["ped", "t"], ignore_index=True)
         ped = {c: merged[c].to_numpy() for c in merged.columns}
-    peds = _sorted(_stacked(*kinds["info"], "ped"), "ped")
+    peds = _sorted(stacked("info", "ped"), "ped")
     avs = {}
     if kinds[AVS][1]:
-        avs = _sorted({("state" if k == AV_STATE_FIELD else k): v for k, v in _stacked(*kinds[AVS], "av").items()}, "av", "t")
+        avs = _sorted({("state" if k == AV_STATE_FIELD else k): v for k, v in stacked(AVS, "av").items()}, "av", "t")
     return Columns(path, meta, ped, avs, peds, event_parts)
 
 
