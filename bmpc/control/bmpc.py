@@ -36,7 +36,7 @@ import numpy as np
 
 from bmpc.config import Config, config_hash
 from bmpc.control.collision import Window, merge, reachable, side_bounds, windows, with_clearance, yield_only
-from bmpc.control.qp import ClarabelQP, DaqpQP, QPData, QPInput, QPResult, qp_variant
+from bmpc.control.qp import VARIANTS, ClarabelQP, DaqpQP, QPData, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, check_obstacles, no_reverse, rollout, validate
 
 if TYPE_CHECKING:
@@ -59,7 +59,7 @@ class Prepared:
 def check_compiled(cfg: Config, compiled: Mapping[tuple[bool, bool], QPData]) -> None:
     """``compiled`` holds the four variants, each compiled from ``cfg``."""
     want = config_hash(cfg)
-    if set(compiled) != {(p, f) for p in (False, True) for f in (False, True)}:
+    if set(compiled) != set(VARIANTS):
         raise ValueError(f"compiled QP data must hold the four variants, got {sorted(compiled)}")
     for variant, data in compiled.items():
         if data.variant != variant or data.config != want:

@@ -32,9 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from bmpc.config import Config, config_hash
-from bmpc.control.qp import QPData, QPInput, QPResult, infeasible, objective_constant
-
-VARIANTS = tuple((p, f) for p in (False, True) for f in (False, True))  # (position bounds, car-following rows)
+from bmpc.control.qp import VARIANTS, QPData, QPInput, QPResult, infeasible, objective_constant
 
 
 class Model:

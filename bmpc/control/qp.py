@@ -43,6 +43,10 @@ class QPInput:
     hard: bool  # hard bounds instead of the comfortable limits
 
 
+VARIANTS = tuple((p, f) for p in (False, True) for f in (False, True))
+"""The four compiled variants of the QP: (position bounds set, car-following bounds set)."""
+
+
 def qp_variant(qp: QPInput, big: float) -> tuple[bool, bool]:
     """(position bounds set, car-following bounds set): which compiled variant can hold ``qp``."""
     return bool(qp.lo.max() > -big or qp.hi.min() < big), bool(qp.lead.max() > -big)  # the bounds are finite (validated)
@@ -117,9 +121,6 @@ class CompiledQP:
 
     def __init__(self, cfg: Config, data: QPData) -> None:
         self.cfg, self.data = cfg, data
-        self._P, self._A, self._q0, self._d0, self._b0 = data.P, data.A, data.q0, data.d0, data.b0
-        self._Q, self._D, self._B = data.Q, data.D, data.B
-        self._ix, self._n_eq = data.ix, data.n_eq
 
     def theta(self, qp: QPInput) -> np.ndarray:
         return self.data.theta(qp)
@@ -127,8 +128,9 @@ class CompiledQP:
     def result(self, qp: QPInput, theta: np.ndarray, z: np.ndarray, obj: float, iters: int, status: str) -> QPResult:
         """A QPResult from the solver's z and objective (without d(theta) and the constant of J)."""
         cfg, n = self.cfg, self.cfg.horizon_steps
-        ix, iv, ia = self._ix
-        cost = float(obj) + self._d0 + float(self._D @ theta) + objective_constant(self.data.weights, n, cfg.vehicle.v_ref, qp)
+        data = self.data
+        ix, iv, ia = data.ix
+        cost = float(obj) + data.d0 + float(data.D @ theta) + objective_constant(data.weights, n, cfg.vehicle.v_ref, qp)
         if not (np.isfinite(z).all() and np.isfinite(cost)):
             return infeasible(cfg, status, iters, f"{type(self).__name__} returned NaN or inf ({status})")
         return QPResult(True, z[ix : ix + n + 1].copy(), z[iv : iv + n + 1].copy(), z[ia : ia + n].copy(), cost, iters, status)
@@ -146,7 +148,7 @@ class ClarabelQP(CompiledQP):
         # far tighter than the defaults (1e-8): the reference for the DAQP path, whose active-set solution is exact
         # (at 1e-10 a closed-loop episode drifted by 3e-5 m/s^2; at 1e-12 Clarabel sometimes stops for lack of progress)
         settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = settings.tol_ktratio = 1e-11
-        self._solver = clarabel.DefaultSolver(self._P, self._q0.copy(), self._A, self._b0.copy(), self._cones(), settings)
+        self._solver = clarabel.DefaultSolver(data.P, data.q0.copy(), data.A, data.b0.copy(), self._cones(), settings)
 
     def _cones(self) -> list:
         """The zero cone (the equalities, first), then the nonnegative cone; empty ones left out."""
@@ -158,9 +160,9 @@ class ClarabelQP(CompiledQP):
         return cones
 
     def solve(self, qp: QPInput) -> QPResult:
-        theta = self.theta(qp)
-        q = self._q0 + self._Q @ theta
-        b = self._b0 + self._B @ theta
+        theta, data = self.theta(qp), self.data
+        q = data.q0 + data.Q @ theta
+        b = data.b0 + data.B @ theta
         try:
             self._solver.update(q=q, b=b)
             sol = self._solver.solve()
@@ -189,27 +191,27 @@ class DaqpQP(CompiledQP):
         import daqp
 
         super().__init__(cfg, data)
-        m_eq = self._n_eq
-        A = self._A.toarray()
+        m_eq = data.n_eq
+        A = data.A.toarray()
         E, G = A[:m_eq], A[m_eq:]
         u, sv, vt = np.linalg.svd(E)
         rank = int((sv > 1e-10 * sv[0]).sum())
         self._N = N = vt[rank:].T  # (nz, dof)
         Ep = vt[:rank].T @ np.diag(1.0 / sv[:rank]) @ u[:, :rank].T  # (nz, m_eq): E^+
-        P = self._P.toarray()
+        P = data.P.toarray()
         P = P + np.triu(P, 1).T  # cvxpy hands the upper triangle
         self._H = N.T @ P @ N
         self._GN = G @ N
         # z_p = Ep e, with e = b[:m_eq] = b0 + B theta (first rows); f = N'(P z_p + q); h = b[m_eq:] - G z_p
-        zp0, zpB = Ep @ self._b0[:m_eq], Ep @ self._B[:m_eq]
-        self._zp0, self._zpB = zp0, zpB
-        self._f0 = N.T @ (P @ zp0 + self._q0)
-        self._fT = N.T @ (P @ zpB + self._Q)
-        self._h0 = self._b0[m_eq:] - G @ zp0
-        self._hT = self._B[m_eq:] - G @ zpB
+        zp0, zpB = Ep @ data.b0[:m_eq], Ep @ data.B[:m_eq]
+        self._zp0 = zp0
+        self._f0 = N.T @ (P @ zp0 + data.q0)
+        self._h0 = data.b0[m_eq:] - G @ zp0
         # mostly zeros (a bound parameter moves one row): sparse products per solve
         sparse = lambda m: sp.csr_array(np.where(np.abs(m) > 1e-14 * max(1.0, np.abs(m).max()), m, 0.0))  # noqa: E731
-        self._fT, self._hT, self._zpB, self._Psp, self._Qsp = map(sparse, (self._fT, self._hT, zpB, P, self._Q))
+        self._fT, self._hT, self._zpB, self._Psp, self._Qsp = map(
+            sparse, (N.T @ (P @ zpB + data.Q), data.B[m_eq:] - G @ zpB, zpB, P, data.Q)
+        )
         # the four maps of theta stacked: one sparse product per solve (row by row the same sums)
         self._M = sp.csr_array(sp.vstack([self._fT, self._hT, self._zpB, self._Qsp]))
         cuts = np.cumsum([0, self._fT.shape[0], self._hT.shape[0], self._zpB.shape[0], self._Qsp.shape[0]])
@@ -254,7 +256,7 @@ class DaqpQP(CompiledQP):
             self._ready = False
             return infeasible(self.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
         z = self._zp0 + zp_t + self._N @ y
-        obj = 0.5 * z @ csr_times(self._Psp, z) + (self._q0 + q_t) @ z
+        obj = 0.5 * z @ csr_times(self._Psp, z) + (self.data.q0 + q_t) @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
 
 

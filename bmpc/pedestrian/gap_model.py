@@ -36,7 +36,7 @@ from sklearn.svm import SVC
 from bmpc.errors import InputError
 from bmpc.io import atomic_path
 from bmpc.pedestrian.features import FEATURES
-from bmpc.pedestrian.gap_probability import KERNELS, GapProbability, save_arrays
+from bmpc.pedestrian.gap_probability import KERNELS, GapProbability, model_file_bytes, save_arrays
 
 MODEL_FILE = "gap_acceptance.skops"
 METRICS_FILE = "metrics.json"
@@ -268,10 +268,7 @@ def load_model(path: Path) -> GapModel:
 
 def load_model_file(path: Path) -> tuple[GapModel, bytes]:
     """``load_model`` and the file's bytes, read once (for its digest)."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: model not found; run `bmpc train-ped` first")
-    data = path.read_bytes()
+    data = model_file_bytes(path)
     return load_model_bytes(data, str(path)), data
 
 

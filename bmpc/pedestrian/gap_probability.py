@@ -25,6 +25,15 @@ import numpy as np
 
 from bmpc.errors import InputError
 
+
+def model_file_bytes(path: Path) -> bytes:
+    """The bytes of a gap model file; a missing one is an InputError that says how to make it."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: model not found; run `bmpc train-ped` first")
+    return path.read_bytes()
+
+
 KERNELS = ("rbf", "linear")
 
 

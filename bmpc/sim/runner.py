@@ -74,12 +74,10 @@ def worker_model(model_path: Path) -> dict:
     nor skops). The arrays ``save_model`` kept beside this very file are used when they are there
     (checked; no scikit-learn here either); otherwise the file is loaded, and so checked, here, and
     its arrays kept beside it for the next time (where the folder can be written)."""
-    from bmpc.pedestrian.gap_probability import cached_arrays, save_arrays
+    from bmpc.pedestrian.gap_probability import cached_arrays, model_file_bytes, save_arrays
 
     path = Path(model_path)
-    if not path.is_file():
-        raise InputError(f"{path}: model not found; run `bmpc train-ped` first")
-    data = path.read_bytes()
+    data = model_file_bytes(path)
     digest = hashlib.sha256(data).hexdigest()
     arrays = cached_arrays(path, digest)
     if arrays is None:
