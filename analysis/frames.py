@@ -122,8 +122,9 @@ def misplacement(run_dir: Path, path: Path, meta: dict) -> str | None:
     return None
 
 
-READ_WORKERS = 2  # processes that read a large run's recordings (decoding and metrics are per recording)
-PARALLEL_FROM = 64  # recordings: fewer are read in this process (a worker's start-up costs more)
+READ_WORKERS = 2  # processes that read a large run's recordings, this one included (decoding and metrics are per recording)
+PARALLEL_FROM = 64  # recordings: fewer are read in this process alone (a worker's start-up costs more)
+BATCH = 8  # recordings handed out at a time
 
 
 class _Read(NamedTuple):
@@ -150,16 +151,41 @@ def _read_one(run_dir: Path, path: Path, steps: bool = True) -> _Read:
     return _Read(path, cols.meta, interactions(cols.config, cols), _decisions_of(cols), cols.frames() if steps else None)
 
 
+def _read_batch(read: Callable[[Path], _Read], paths: list[Path]) -> list[_Read]:
+    """``read`` (``_read_one`` with its run folder) for each of ``paths``: a worker's task."""
+    return [read(path) for path in paths]
+
+
 def _read_all(run_dir: Path, files: list[Path], workers: int, steps: bool) -> Iterator[_Read]:
-    """``_read_one`` for every file, in order: in ``workers`` processes for a large run."""
+    """``_read_one`` for every file, in order. A large run is read by this process and ``workers -
+    1`` spawned ones: each takes the next batch of files when it is free, so this process reads
+    while they start."""
+    read = functools.partial(_read_one, run_dir, steps=steps)
     if workers < 2 or len(files) < PARALLEL_FROM:
-        yield from (_read_one(run_dir, path, steps) for path in files)
+        yield from map(read, files)
         return
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        yield from pool.map(functools.partial(_read_one, run_dir, steps=steps), files, chunksize=8)
+    batches = [files[i : i + BATCH] for i in range(0, len(files), BATCH)]
+    done: dict[int, list[_Read]] = {}
+    queued: dict[Future, int] = {}
+    taken = emitted = 0
+    with ProcessPoolExecutor(workers - 1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        while emitted < len(batches):
+            while len(queued) < 2 * (workers - 1) and taken < len(batches):  # keep each worker two batches ahead
+                queued[pool.submit(_read_batch, read, batches[taken])] = taken
+                taken += 1
+            if taken < len(batches):  # this process reads the next batch itself
+                done[taken] = _read_batch(read, batches[taken])
+                taken += 1
+            elif emitted not in done:  # all handed out: wait for a worker
+                wait(queued, return_when=FIRST_COMPLETED)
+            for future in [f for f in queued if f.done()]:
+                done[queued.pop(future)] = future.result()
+            while emitted in done:
+                yield from done.pop(emitted)
+                emitted += 1
 
 
 def load_run(

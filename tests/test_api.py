@@ -65,6 +65,7 @@ def test_simulate_in_this_process_and_read_the_run_back(model, tmp_path, monkeyp
     # read in two processes (as a large run is), with a bad file among them: the same frames and warnings
     (tmp_path / "run" / "recordings" / "bmpc" / "bad.rrd").write_bytes(b"not a recording")
     monkeypatch.setattr(frames, "PARALLEL_FROM", 1)
+    monkeypatch.setattr(frames, "BATCH", 1)  # a file at a time: this process and the worker each read some
     with pytest.warns(UserWarning, match="skipping .*bad.rrd") as seen:
         two = frames.load_run(tmp_path / "run", workers=2)
     with pytest.warns(UserWarning) as seen_one:
