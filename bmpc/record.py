@@ -560,6 +560,8 @@ def _flat(col: pa.ChunkedArray) -> np.ndarray:
     if pa.types.is_duration(col.type):
         return pc.cast(col, pa.int64()).to_numpy() / 1e9
     if pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
+        if col.null_count:  # a column some chunks lack (``_stacked`` unified them): missing as NaN/None, row for row
+            return pc.list_element(col, 0).to_numpy(zero_copy_only=False)
         return pc.list_flatten(col).to_numpy()
     return col.to_numpy()
 

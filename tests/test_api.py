@@ -88,3 +88,16 @@ def test_scenarios_returns_the_table_it_writes(model, tmp_path):
     table = bmpc.scenarios(tmp_path / "sc", only=["ncap-near-25@30"], model=tmp_path / "m.skops")
     assert sorted(table["controller"]) == ["baseline", "bmpc"] and (table["run"] == "ncap-near-25@30").all()
     pd.testing.assert_frame_equal(table, pd.read_csv(tmp_path / "sc" / "scenarios.csv"), check_dtype=False)
+
+
+def test_chunks_of_one_kind_with_different_columns_stack_row_for_row():
+    import pyarrow as pa
+
+    first = pa.RecordBatch.from_pydict({"sim_time": pa.array([1, 2], pa.duration("ns")), "x": pa.array([[1.0], [2.0]])})
+    second = pa.RecordBatch.from_pydict(
+        {"sim_time": pa.array([3], pa.duration("ns")), "x": pa.array([[3.0]]), "y": pa.array([[4.0]]), "s": pa.array([["a"]])}
+    )
+    cols = record._stacked([0, 1], [first, second], "av")
+    assert cols["av"].tolist() == [0, 0, 1] and cols["x"].tolist() == [1.0, 2.0, 3.0] and np.allclose(cols["t"], [1e-9, 2e-9, 3e-9])
+    assert np.isnan(cols["y"][:2]).all() and cols["y"][2] == 4.0 and cols["s"].tolist() == [None, None, "a"]
+    assert set(record._stacked([0, 1], [first, second], "av", {"av", "t", "x"})) == {"av", "t", "x"}
