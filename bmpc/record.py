@@ -528,18 +528,21 @@ class Recording:
         return config_of(self.meta)
 
 
-def _column(batch: pa.RecordBatch, name: str) -> np.ndarray:
-    col = batch.column(name)
+def _flat(col: pa.Array | pa.ChunkedArray) -> np.ndarray:
+    """An Arrow column (a chunk's or a whole table's) as one numpy array: the timeline in seconds,
+    each row's one value of a component."""
     if pa.types.is_duration(col.type):
-        return col.cast(pa.int64()).to_numpy(zero_copy_only=False) / 1e9
+        return pc.cast(col, pa.int64()).to_numpy(zero_copy_only=False) / 1e9
     if pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
-        return col.flatten().to_numpy(zero_copy_only=False)
+        if col.null_count:  # a column some chunks lack (``_stacked`` unified them): missing as NaN/None, row for row
+            return pc.list_element(col, 0).to_numpy(zero_copy_only=False)
+        return pc.list_flatten(col).to_numpy(zero_copy_only=False)
     return col.to_numpy(zero_copy_only=False)
 
 
 def _columns(batch: pa.RecordBatch) -> dict[str, np.ndarray]:
     """A chunk's columns as numpy arrays, named as the analysis names them (``t`` for the timeline)."""
-    return {("t" if n == TIMELINE else n.split(":")[-1]): _column(batch, n) for n in batch.schema.names if not n.startswith("rerun.")}
+    return {("t" if n == TIMELINE else n.split(":")[-1]): _flat(batch.column(n)) for n in batch.schema.names if not n.startswith("rerun.")}
 
 
 def _table(parts: list[dict[str, np.ndarray]], first: str, columns: list[str] | None = None) -> pd.DataFrame:
@@ -553,17 +556,6 @@ def _table(parts: list[dict[str, np.ndarray]], first: str, columns: list[str] | 
     if any(set(part) != set(names) for part in parts):  # unequal chunks: pandas aligns them
         return pd.concat([pd.DataFrame(part)[[n for n in names if n in part]] for part in parts], ignore_index=True)
     return pd.DataFrame({n: np.concatenate([part[n] for part in parts]) for n in names})
-
-
-def _flat(col: pa.ChunkedArray) -> np.ndarray:
-    """A whole table's column as one numpy array (``_column``'s conversions, once per table)."""
-    if pa.types.is_duration(col.type):
-        return pc.cast(col, pa.int64()).to_numpy() / 1e9
-    if pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
-        if col.null_count:  # a column some chunks lack (``_stacked`` unified them): missing as NaN/None, row for row
-            return pc.list_element(col, 0).to_numpy(zero_copy_only=False)
-        return pc.list_flatten(col).to_numpy()
-    return col.to_numpy()
 
 
 def _stacked(ids: list[int], batches: list[pa.RecordBatch], first: str, names: set[str] | None = None) -> dict[str, np.ndarray]:
@@ -620,9 +612,8 @@ class Columns:
 
     def frames(self) -> Recording:
         """The recording as ``read`` gives it: one frame per table."""
-        avs = pd.DataFrame(self.avs) if self.avs else pd.DataFrame()
         events = _table(self.event_parts, "kind", ["kind", "t", "av", "ped", "value"])
-        return Recording(self.path, self.meta, pd.DataFrame(self.pedestrian), avs, events, pd.DataFrame(self.peds))
+        return Recording(self.path, self.meta, pd.DataFrame(self.pedestrian), pd.DataFrame(self.avs), events, pd.DataFrame(self.peds))
 
 
 def config_of(meta: dict) -> Config:
@@ -740,14 +731,14 @@ def read_geometry(path: Path) -> Geometry:
             continue
         if len(parts) == 4 and parts[:2] == ["world", "avs"] and parts[3] == "plan":
             batch = ch.to_record_batch()
-            t = _column(batch, TIMELINE)
+            t = _flat(batch.column(TIMELINE))
             xs = [p[:, 0] for p in _lists(batch, "Points2D:positions")]
             entry = plans.setdefault(int(parts[2]), ([], []))
             entry[0].extend(t)
             entry[1].extend(xs)
         elif len(parts) == 4 and parts[:2] == ["world", "pedestrians"] and parts[3] == "prediction":
             batch = ch.to_record_batch()
-            t = _column(batch, TIMELINE)
+            t = _flat(batch.column(TIMELINE))
             centers, halves = _lists(batch, "Boxes2D:centers"), _lists(batch, "Boxes2D:half_sizes")
             colors = _lists(batch, "Boxes2D:colors")
             entry = rects.setdefault(int(parts[2]), ([], [], []))

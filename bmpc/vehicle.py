@@ -130,11 +130,7 @@ def stepwise_distance(cfg: Config, av, t, av_x, ped_x, ped_y, rows=None) -> np.n
     prev = np.r_[0, np.arange(len(order) - 1)] if len(order) else np.zeros(0, int)
     linked = (a_s[prev] == a_s) & np.isclose(t_s - t_s[prev], cfg.dt) & (np.arange(len(order)) > 0)
     p = np.where(linked, prev, np.arange(len(order)))
-    if rows is None:
-        out = np.empty(len(order))
-        out[order] = swept_distance(cfg, x_s[p], x_s, (px_s[p], py_s[p]), (px_s, py_s))
-        return out
-    want = np.asarray(rows, bool)[order]
+    want = np.ones(len(order), bool) if rows is None else np.asarray(rows, bool)[order]
     p, out = p[want], np.full(len(order), np.nan)
     out[order[want]] = swept_distance(cfg, x_s[p], x_s[want], (px_s[p], py_s[p]), (px_s[want], py_s[want]))
     return out
