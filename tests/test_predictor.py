@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -114,3 +116,34 @@ def test_the_shared_gain_table_filters_as_filterpy_does(cfg):
             np.testing.assert_array_equal(np.r_[pos, vel], kf.x)
             np.testing.assert_array_equal(tracker.P, kf.P)
         assert not tracker.P.flags.writeable  # shared by every track
+
+
+@pytest.mark.parametrize("growth", ["along", "isotropic", "drift"])
+@pytest.mark.parametrize("velocity_growth", [False, True])
+def test_mode_covariance_grows_per_state_with_each_tracks_own_filter_covariance(cfg, model, growth, velocity_growth):
+    """cov_k = P_pos + t_k^2 diag(sx^2, sy^2) by the state at row k; the growth table shared by
+    every predictor of a configuration (``_mode_cov``'s cache) must not carry one track's P over."""
+    p = dataclasses.replace(cfg.predictor, rectangle_growth=growth, velocity_growth=velocity_growth)
+    c = dataclasses.replace(cfg, predictor=p)
+    n = c.horizon_steps
+    states = np.array([int(State.APPROACH)] * 10 + [int(State.WAIT)] * 15 + [int(State.CROSS)] * 15 + [int(State.WALK_AWAY)] * (n - 40))
+    t2 = (np.arange(1, n + 1) * c.dt) ** 2
+    young, old = Predictor(c, model), Predictor(c, model)
+    for pred, steps in ((young, 2), (old, 30)):
+        for k in range(steps):
+            pred.update(k * c.dt, np.array([-10.0 + 1.2 * k * c.dt, c.road.sidewalk_y]), np.array([0]), np.array([60.0]), np.array([15.0]))
+    covs = [young._mode_cov(states), old._mode_cov(states)]  # the second from the table the first filled
+    assert not np.array_equal(young._tracker.P, old._tracker.P)
+    along, wait = p.speed_sd_along, p.speed_sd_wait
+    across = {"along": p.speed_sd_cross, "isotropic": along, "drift": p.drift_sd}[growth]
+    cross_x = along if growth == "isotropic" else p.speed_sd_cross
+    for pred, cov in zip((young, old), covs, strict=True):
+        P = pred._tracker.P
+        sx = np.select([states == int(State.WAIT), states == int(State.CROSS)], [wait, cross_x], along)
+        sy = np.select([states == int(State.WAIT), states == int(State.CROSS)], [wait, along], across)
+        if velocity_growth:
+            sx = np.sqrt(sx**2 + np.where((states == int(State.APPROACH)) | (states == int(State.WALK_AWAY)), P[2, 2], 0.0))
+            sy = np.sqrt(sy**2 + np.where(states == int(State.CROSS), P[3, 3], 0.0))
+        np.testing.assert_allclose(cov[:, 0, 0], P[0, 0] + t2 * sx**2, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(cov[:, 1, 1], P[1, 1] + t2 * sy**2, rtol=1e-14, atol=0)
+        np.testing.assert_array_equal(cov[:, 0, 1], np.full(n, P[0, 1]))

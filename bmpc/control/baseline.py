@@ -29,13 +29,14 @@ class BaselineFSM:
     def __init__(self, config: Config | None = None) -> None:
         self.config = config if config is not None else Config()
         self.state = "maintain"
+        self._frames = {side: Frame.of(self.config, side) for side in ("near", "far")}
 
     def in_crosswalk(self, ego: EgoState, ped: np.ndarray) -> bool:
         """InCW for one pedestrian estimate (x, y, vx, vy[, crossing sign])."""
         cfg = self.config
         road, half_body = cfg.road, cfg.pedestrian.body_size / 2
         x, y, _, vy = ped[:4]
-        frame = Frame.of(cfg, "far" if len(ped) > 4 and ped[4] < 0 else "near")
+        frame = self._frames["far" if len(ped) > 4 and ped[4] < 0 else "near"]
         y, vy = frame.y(y), frame.vy(vy)  # as if from the near sidewalk
         ahead = x + half_body < ego.x - cfg.vehicle.length / 2  # not yet reached by the AV's front
         walking = vy > cfg.baseline.cross_vy or y > road.near_curb_y
@@ -73,6 +74,6 @@ class BaselineFSM:
             target = min(target, b.gap_gain * (spacing - desired) + b.rel_speed_gain * (v_lead - ego.v))
         _, _, lo, hi = veh.limits(self.state == "hard-stop")
         target = min(max(target, veh.a_min_hard), veh.a_max_comf)
-        accel = float(np.clip(target, ego.a + lo * dt, ego.a + hi * dt))
+        accel = float(min(max(target, ego.a + lo * dt), ego.a + hi * dt))  # np.clip's order, on floats
         x, v, a = rollout(cfg, ego, np.full(cfg.horizon_steps, accel))
         return Plan(float(a[0]), x, v, a, float("nan"), ("none",) * len(obs), "rule", self.state, "", time.perf_counter() - t0, 0, 0)

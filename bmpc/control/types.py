@@ -83,17 +83,47 @@ def validate(
             raise ValueError(f"leader must have shape ({n},) (predicted centre x per step), got {lead.shape}")
         if not np.isfinite(lead).all():
             raise ValueError("leader has NaN or infinite values")
+    return ego, obs, lead, list(check_pedestrians(pedestrians))
+
+
+class Checked(tuple):
+    """Inputs already checked, as ``check_obstacles`` / ``check_pedestrians`` return them: a caller
+    that plans several AVs around the same step (``bmpc.sim.world``) checks them once, and the
+    checks pass them through. ``n``: the horizon the obstacles were checked for (0 for pedestrians)."""
+
+    n: int = 0
+
+    @classmethod
+    def of(cls, items: list[np.ndarray], n: int = 0) -> Checked:
+        out = cls(items)
+        out.n = n
+        return out
+
+
+def check_pedestrians(pedestrians: Sequence[Sequence[float]]) -> Checked:
+    """The pedestrian estimates as float arrays of 4 or 5 finite numbers, checked once."""
+    if isinstance(pedestrians, Checked) and pedestrians.n == 0:
+        return pedestrians
     peds = []
     for i, p in enumerate(pedestrians):
         arr = np.asarray(p, dtype=float)
         if arr.shape not in ((4,), (5,)) or not np.isfinite(arr).all():
             raise ValueError(f"pedestrian {i} must be 4 or 5 finite numbers (x, y, vx, vy[, crossing sign]), got {p!r}")
         peds.append(arr)
-    return ego, obs, lead, peds
+    return Checked.of(peds)
+
+
+def checked_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> Checked:
+    """``check_obstacles`` once, marked checked (the checks of every plan of the step pass it through)."""
+    if isinstance(obstacles, Checked) and obstacles.n == n:
+        return obstacles
+    return Checked.of(check_obstacles(n, obstacles), n)
 
 
 def check_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]:
     """The obstacles as (n, 4) float arrays, all checked at once; a failure is named by the loop."""
+    if isinstance(obstacles, Checked) and obstacles.n == n:
+        return list(obstacles)
     if not len(obstacles):
         return []
     try:

@@ -179,9 +179,46 @@ def curb_bounded(cfg: Config, rects: np.ndarray, mean: np.ndarray, states: np.nd
 
 def rectangles(cfg: Config, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """Over-approximated rectangles (N, 4): mean +- k sigma + half the body size, per axis."""
-    sd = np.sqrt(np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1))
-    pad = cfg.predictor.k_sigma * sd + cfg.pedestrian.body_size / 2
-    return np.stack([mean[:, 0] - pad[:, 0], mean[:, 0] + pad[:, 0], mean[:, 1] - pad[:, 1], mean[:, 1] + pad[:, 1]], axis=1)
+    pad = cfg.predictor.k_sigma * np.sqrt(cov[:, _DIAG, _DIAG]) + cfg.pedestrian.body_size / 2  # (N, 2): x, y
+    out = np.empty((len(mean), 4))
+    np.subtract(mean, pad, out=out[:, 0::2])  # x_min, y_min
+    np.add(mean, pad, out=out[:, 1::2])  # x_max, y_max
+    return out
+
+
+_DIAG = np.array([0, 1])
+
+
+@dataclass(frozen=True)
+class _Growth:
+    """What a mode's covariance growth takes from its states alone (``Predictor._mode_cov``)."""
+
+    along_x: np.ndarray  # (N,) walking along the sidewalk (approach, walk away)
+    crossing: np.ndarray  # (N,)
+    sx: np.ndarray  # (N,) velocity uncertainty along x [m/s]
+    sy: np.ndarray  # (N,) ... along y
+    add_x: np.ndarray  # (N,) t_k^2 sx^2
+    add_y: np.ndarray
+
+
+def _growth(p: PredictorConfig, t2: np.ndarray, states: np.ndarray) -> _Growth:
+    along_x = (states == int(State.APPROACH)) | (states == int(State.WALK_AWAY))
+    crossing = states == int(State.CROSS)
+    if p.rectangle_growth == "isotropic":  # as a plain CV filter: the walking speed's uncertainty both ways
+        sx = sy = np.where(along_x | crossing, p.speed_sd_along, p.speed_sd_wait)
+    else:
+        # the drift is a sidewalk walker's (real tracks); a crossing keeps to the crosswalk
+        across = p.drift_sd if p.rectangle_growth == "drift" else p.speed_sd_cross
+        sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
+        sy = np.where(crossing, p.speed_sd_along, np.where(along_x, across, p.speed_sd_wait))
+    return _Growth(along_x, crossing, sx, sy, t2 * sx**2, t2 * sy**2)
+
+
+@functools.lru_cache(maxsize=16)
+def _growth_table(p: PredictorConfig, n: int, dt: float) -> dict[bytes, _Growth]:
+    """The ``_Growth`` of every states pattern seen so far, shared by every predictor of one
+    configuration (filled as patterns appear; a pattern is a few hundred bytes, and there are few)."""
+    return {}
 
 
 @dataclass(frozen=True)
@@ -245,6 +282,8 @@ class Predictor:
         self.frame = frame
         self._tracker = Tracker(cfg)
         self._steps = self._tracker.steps
+        self._t2 = self._steps**2
+        self._growths = _growth_table(cfg.predictor, cfg.horizon_steps, cfg.dt)
         self.state = State.APPROACH
         self._wait_start: float | None = None
         self._walk_speed = cfg.predictor.default_speed
@@ -368,23 +407,22 @@ class Predictor:
 
     def _mode_cov(self, states: np.ndarray) -> np.ndarray:
         """(N, 2, 2): P_pos + t_k^2 Sigma_v for the direction of motion of the state at row k."""
-        p = self.cfg.predictor
-        t2 = self._steps**2
-        along_x = (states == int(State.APPROACH)) | (states == int(State.WALK_AWAY))
-        crossing = states == int(State.CROSS)
-        if p.rectangle_growth == "isotropic":  # as a plain CV filter: the walking speed's uncertainty both ways
-            sx = sy = np.where(along_x | crossing, p.speed_sd_along, p.speed_sd_wait)
+        key = states.tobytes()
+        g = self._growths.get(key)
+        if g is None:
+            if len(self._growths) >= 4096:  # a bound, never reached by the automaton's patterns
+                self._growths.clear()
+            g = self._growths[key] = _growth(self.cfg.predictor, self._t2, states)
+        P = self._tracker.P
+        cov = np.repeat(P[None, :2, :2], len(states), axis=0)
+        if self.cfg.predictor.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
+            sx = np.sqrt(g.sx**2 + np.where(g.along_x, P[2, 2], 0.0))
+            sy = np.sqrt(g.sy**2 + np.where(g.crossing, P[3, 3], 0.0))
+            cov[:, 0, 0] += self._t2 * sx**2
+            cov[:, 1, 1] += self._t2 * sy**2
         else:
-            # the drift is a sidewalk walker's (real tracks); a crossing keeps to the crosswalk
-            across = p.drift_sd if p.rectangle_growth == "drift" else p.speed_sd_cross
-            sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
-            sy = np.where(crossing, p.speed_sd_along, np.where(along_x, across, p.speed_sd_wait))
-        cov = np.repeat(self._tracker.P[None, :2, :2], len(states), axis=0)
-        if p.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
-            sx = np.sqrt(sx**2 + np.where(along_x, self._tracker.P[2, 2], 0.0))
-            sy = np.sqrt(sy**2 + np.where(crossing, self._tracker.P[3, 3], 0.0))
-        cov[:, 0, 0] += t2 * sx**2
-        cov[:, 1, 1] += t2 * sy**2
+            cov[:, 0, 0] += g.add_x
+            cov[:, 1, 1] += g.add_y
         return cov
 
     def _cross_path(self, start: np.ndarray, ts: np.ndarray, states: np.ndarray) -> np.ndarray:

@@ -45,7 +45,7 @@ import numpy as np
 
 from bmpc.config import Config, config_hash
 from bmpc.control import BMPC, EgoState, Plan, emergency
-from bmpc.control.types import Controller
+from bmpc.control.types import Controller, check_pedestrians, checked_obstacles
 from bmpc.controllers import CONTROLLERS, REGISTRY, build
 from bmpc.frame import Frame
 from bmpc.pedestrian.behaviour import TruePedestrian, draw_traits
@@ -139,25 +139,28 @@ class Obstacles:
     """What the controllers get from every pedestrian's prediction at one step."""
 
     def __init__(self, cfg: Config, walkers: list[Walker]) -> None:
-        self.rects: list[np.ndarray] = []
+        rects: list[np.ndarray] = []
         self.owner: list[int] = []  # the pedestrian of each rectangle sequence
         self.is_cross: list[bool] = []
         self.on_course: list[bool] = []  # Mode.on_course: what mpc.crosswalk_right_of_way protects
-        self.pedestrians: list[tuple[float, ...]] = []
+        pedestrians: list[tuple[float, ...]] = []
         self.estimates: list[emergency.Estimate] = []  # what the emergency layer sees: the measured estimates
         self.retained: dict[int, tuple] = {}
         for w in walkers:
             pred = w.prediction
             kept = pred.retained(cfg.predictor)
             self.retained[w.id] = kept
-            self.rects += [m.rects for m in kept]
+            rects += [m.rects for m in kept]
             self.owner += [w.id] * len(kept)
             self.is_cross += [m.name != "keep" for m in kept]
             self.on_course += [m.on_course for m in kept]
             sign = w.predictor.frame.crossing_sign
-            self.pedestrians.append((pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1], sign))
+            pedestrians.append((pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1], sign))
             if cfg.safety.emergency_brake:
                 self.estimates.append(emergency.Estimate(w.id, *pred.position, *pred.velocity, *pred.variances))
+        # checked once for every AV's plan of the step (the controllers' checks pass them through)
+        self.rects = checked_obstacles(cfg.horizon_steps, rects)
+        self.pedestrians = check_pedestrians(pedestrians)
 
 
 class World:
