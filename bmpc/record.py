@@ -498,14 +498,15 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
 def _box_colors(cfg: Config, ped: PedTrack) -> np.ndarray:
     """(n, 4) RGBA per logged rectangle: keep / cross by mode, alpha fading along the horizon."""
     per_mode = max(cfg.horizon_steps // PREDICTION_STRIDE, 1)
-    parts = []
-    for cross in ped.box_cross:
-        cross = np.asarray(cross, dtype=bool)
-        row = np.arange(len(cross)) % per_mode
-        rgb = np.where(cross[:, None], CROSS_COLOR, KEEP_COLOR)
-        alpha = (230 - 170 * row / max(per_mode - 1, 1)).astype(int)
-        parts.append(np.column_stack([rgb, alpha]))
-    return np.concatenate(parts).astype(np.uint8) if parts else np.zeros((0, 4), dtype=np.uint8)
+    if not ped.box_cross:
+        return np.zeros((0, 4), dtype=np.uint8)
+    sizes = np.array([len(c) for c in ped.box_cross])
+    cross = np.concatenate([np.asarray(c, dtype=bool) for c in ped.box_cross])
+    row = (np.arange(len(cross)) - np.repeat(np.cumsum(sizes) - sizes, sizes)) % per_mode  # each step's own row count
+    out = np.empty((len(cross), 4), dtype=np.uint8)
+    out[:, :3] = np.where(cross[:, None], CROSS_COLOR, KEEP_COLOR)
+    out[:, 3] = (230 - 170 * row / max(per_mode - 1, 1)).astype(int)
+    return out
 
 
 # -- reading -------------------------------------------------------------------------------------

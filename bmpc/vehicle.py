@@ -66,8 +66,10 @@ def swept_overlap(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.nda
     dx0, dy0 = _relative(cfg, av_x0, *ped0)
     dx1, dy1 = _relative(cfg, av_x1, *ped1)
     hx, hy = veh.length / 2 + half_b + SWEPT_MARGIN, veh.width / 2 + half_b + SWEPT_MARGIN
-    apart_x = (np.minimum(np.abs(dx0), np.abs(dx1)) > hx) & (np.sign(dx0) == np.sign(dx1))
     apart_y = (np.minimum(np.abs(dy0), np.abs(dy1)) > hy) & (np.sign(dy0) == np.sign(dy1))
+    if apart_y.all():  # every pedestrian clear of the lane (most steps): no need to look along it
+        return np.zeros(np.shape(dx0), bool)
+    apart_x = (np.minimum(np.abs(dx0), np.abs(dx1)) > hx) & (np.sign(dx0) == np.sign(dx1))
     if (apart_x | apart_y).all():
         return np.zeros(np.shape(dx0), bool)
     return _swept_intervals(cfg, dx0, dx1, dy0, dy1)

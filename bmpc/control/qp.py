@@ -133,7 +133,7 @@ class CompiledQP:
         cost = float(obj) + data.d0 + float(data.D @ theta) + objective_constant(data.weights, n, cfg.vehicle.v_ref, qp)
         if not (np.isfinite(z).all() and np.isfinite(cost)):
             return infeasible(cfg, status, iters, f"{type(self).__name__} returned NaN or inf ({status})")
-        return QPResult(True, z[ix : ix + n + 1].copy(), z[iv : iv + n + 1].copy(), z[ia : ia + n].copy(), cost, iters, status)
+        return QPResult(True, z[ix : ix + n + 1], z[iv : iv + n + 1], z[ia : ia + n], cost, iters, status)  # views of the solver's own z
 
 
 class ClarabelQP(CompiledQP):
@@ -252,11 +252,15 @@ class DaqpQP(CompiledQP):
             why = DAQP_FLAGS.get(int(exitflag), "unknown")
             return infeasible(self.cfg, f"exitflag {exitflag}", iters, f"DAQP exit flag {exitflag} ({why})")
         y = np.asarray(y, dtype=float)
-        if (self._GN @ y - h).max() > 1e-5 * max(1.0, float(np.abs(h).max())):  # never trust an infeasible "optimum"
+        residual = self._GN @ y
+        residual -= h
+        worst = residual.max()
+        # never trust an infeasible "optimum" (h's scale, at least 1, only matters past 1e-5; NaN is caught below)
+        if worst > 1e-5 and worst > 1e-5 * max(1.0, float(np.abs(h).max())):
             self._ready = False
             return infeasible(self.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
         z = self._zp0 + zp_t + self._N @ y
-        obj = 0.5 * z @ csr_times(self._Psp, z) + (self.data.q0 + q_t) @ z
+        obj = 0.5 * z @ csr_times(self._Psp, z) + np.add(q_t, self.data.q0, out=q_t) @ z  # q_t: this solve's own
         return self.result(qp, theta, z, obj, iters, "Solved")
 
 

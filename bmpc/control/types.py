@@ -161,20 +161,24 @@ def no_reverse(v: float, accel: float, dt: float) -> float:
 def rollout(cfg: Config, ego: EgoState, accels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Euler-integrate accelerations (clipped so the speed never goes below 0): x, v (N+1) and a (N).
 
-    Vectorised as running sums (``np.cumsum`` adds in order, so each row is the same floating-point
-    sum as the step-by-step loop); from the first step where the speed would go below 0 on, the loop
-    (``no_reverse``) takes over."""
+    One loop over the horizon's floats (cheaper than a dozen numpy calls on 50 numbers): x <- x -
+    dt v, v <- v + dt a; from the first step where the speed would go below 0 on, each acceleration
+    is clipped (``no_reverse``) and the speed held at 0 or above."""
     n, dt = cfg.horizon_steps, cfg.dt
     a = np.array(accels, dtype=float)
-    v, x = np.empty(n + 1), np.empty(n + 1)
-    v[0], x[0] = ego.v, ego.x
-    np.multiply(dt, a, out=v[1:])
-    np.cumsum(v, out=v)
-    np.multiply(-dt, v[:-1], out=x[1:])  # -(dt v), exactly
-    np.cumsum(x, out=x)
-    bad = np.flatnonzero((a < -v[:-1] / dt) | (v[1:] < 0.0))
-    for k in range(int(bad[0]) if len(bad) else n, n):
-        a[k] = no_reverse(v[k], a[k], dt)
-        x[k + 1] = x[k] - dt * v[k]
-        v[k + 1] = max(v[k] + dt * a[k], 0.0)
-    return x, v, a
+    if len(a) != n:
+        raise ValueError(f"accels must have {n} values (one per step of the horizon), got {len(a)}")
+    x, v = float(ego.x), float(ego.v)
+    xs, vs = [x], [v]
+    clipping = False
+    for k, ak in enumerate(a.tolist()):
+        if not clipping and (ak < -v / dt or v + dt * ak < 0.0):
+            clipping = True
+        if clipping:
+            a[k] = ak = no_reverse(v, ak, dt)
+            x, v = x - dt * v, max(v + dt * ak, 0.0)
+        else:
+            x, v = x - dt * v, v + dt * ak
+        xs.append(x)
+        vs.append(v)
+    return np.array(xs), np.array(vs), a
