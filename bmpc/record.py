@@ -420,8 +420,8 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     meta = log.meta
     out: list[Chunk] = []
 
-    def send(entity: str, times, columns) -> None:
-        out.append(Chunk.from_columns(entity, _time(times), columns))
+    def send(entity: str, times: list[rr.TimeColumn], columns) -> None:  # times: _time of the entity's steps, made once
+        out.append(Chunk.from_columns(entity, times, columns))
 
     values = {k: [v] for k, v in meta.items()}
     values["schema_version"] = [SCHEMA_VERSION]
@@ -440,14 +440,15 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         if not len(t):
             continue
         tr, est = ped.truth, ped.estimate
-        send(f"{PEDS}/{j}/true", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in tr.items()}))
-        send(f"{PEDS}/{j}/estimate", t, rr.AnyValues.columns(**{k: np.asarray(v) for k, v in est.items()}))
+        steps = _time(t)
+        send(f"{PEDS}/{j}/true", steps, _any_values({k: np.asarray(v) for k, v in tr.items()}))
+        send(f"{PEDS}/{j}/estimate", steps, _any_values({k: np.asarray(v) for k, v in est.items()}))
         centers = np.stack([tr["x"], tr["y"]], axis=1)
         box_row, estimate_row = _chunks_of(_ped_rows(j, half_b))  # what does not change over time: one static row each
         out.append(box_row)
-        send(f"{PED_WORLD}/{j}/true", t, rr.Boxes2D.columns(centers=centers))
+        send(f"{PED_WORLD}/{j}/true", steps, rr.Boxes2D.columns(centers=centers))
         out.append(estimate_row)
-        send(f"{PED_WORLD}/{j}/estimate", t, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
+        send(f"{PED_WORLD}/{j}/estimate", steps, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
         boxes = np.concatenate(ped.boxes) if ped.boxes else np.zeros((0, 4))
         columns = rr.Boxes2D.columns(
             centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
@@ -455,34 +456,35 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
             colors=_box_colors(cfg, ped),
             radii=np.full(len(boxes), 0.05),
         )
-        send(f"{PED_WORLD}/{j}/prediction", t, columns.partition([len(b) for b in ped.boxes]))
+        send(f"{PED_WORLD}/{j}/prediction", steps, columns.partition([len(b) for b in ped.boxes]))
     veh = cfg.vehicle
     for av_id, track in log.avs.items():
         if not track.t:
             continue
         ta, xs = np.asarray(track.t), np.asarray(track.x)
         n = len(ta)
+        steps = _time(ta)
         c = np.repeat(np.stack([xs, np.full(n, cfg.road.lane_center_y)], axis=1), 2, axis=0)
         h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
         box_row, plan_row, line_rows = _av_rows(av_id)
         out.append(_chunk(box_row))
-        send(f"{AV_BOX}/{av_id}", ta, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
+        send(f"{AV_BOX}/{av_id}", steps, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
         if track.plan_x:
             px = np.concatenate(track.plan_x)
             plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
             out.append(_chunk(plan_row))
-            send(f"{AV_BOX}/{av_id}/plan", ta, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
+            send(f"{AV_BOX}/{av_id}/plan", steps, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
         fields = _av_values(track)
-        send(f"{AVS}/{av_id}", ta, rr.AnyValues.columns(**fields))
+        send(f"{AVS}/{av_id}", steps, _any_values(fields))
         series = (fields["v"], fields["a"], fields["solve_time_s"] * 1e3)
         for line_row, values in zip(line_rows, series, strict=True):
-            send(line_row[0], ta, rr.Scalars.columns(scalars=values))
+            send(line_row[0], steps, rr.Scalars.columns(scalars=values))
             out.append(_chunk(line_row))
     for kind in EVENT_KINDS:
         evs = [e for e in log.events if e.kind == kind]
         if not evs:
             continue
-        te = [e.t for e in evs]
+        te = _time([e.t for e in evs])
         send(f"{EVENTS}/{kind}", te, rr.TextLog.columns(text=[e.text for e in evs]))
         extra = {
             "av": np.array([e.av for e in evs]),
@@ -491,8 +493,15 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         }
         if kind == "decision":
             extra["accepted"] = np.array([e.accepted for e in evs])
-        send(f"{EVENTS}/{kind}", te, rr.AnyValues.columns(**extra))
+        send(f"{EVENTS}/{kind}", te, _any_values(extra))
     return out
+
+
+def _any_values(columns: dict[str, np.ndarray]):
+    """``rr.AnyValues.columns`` of one value per row, each numpy column handed over as an Arrow
+    array: the same column Rerun makes of it, without the Python list of one-element lists it builds
+    from a numpy column first (about a tenth of an episode's encoding)."""
+    return rr.AnyValues.columns(**{k: pa.array(v) if v.ndim == 1 and v.dtype.kind in "biufU" else v for k, v in columns.items()})
 
 
 def _box_colors(cfg: Config, ped: PedTrack) -> np.ndarray:
