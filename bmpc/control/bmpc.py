@@ -211,13 +211,17 @@ class BMPC:
         """Every side combination that is not provably infeasible, with its QP (no window: one QP).
         With ``mpc.crosswalk_right_of_way`` a window on the crosswalk offers "yield" only."""
         cfg, big = self.config, self.config.mpc.inactive_bound
-        far, near = reachable(cfg, ego.x, ego.v, hard) if wins else (None, None)
+        if not wins:  # one QP, no position bounds
+            lo, hi = side_bounds(cfg, obs, wins, (), big)
+            return [((), self.qp_input(ego, lo, hi, lead_lo, hard))]
+        far, near = reachable(cfg, ego.x, ego.v, hard)
+        far, near = far - 1e-9, near + 1e-9
         row = on_course if on_course is not None else (True,) * len(obs)
         choices = [("yield",) if yield_only(cfg, obs, w, row, ego.x) else ("yield", "pass") for w in wins]
         out = []
         for sides in itertools.product(*choices):
             lo, hi = side_bounds(cfg, obs, wins, sides, big, row)
-            if wins and ((lo > hi).any() or (hi < far - 1e-9).any() or (lo > near + 1e-9).any()):
+            if (lo > hi).any() or (hi < far).any() or (lo > near).any():
                 continue  # provably infeasible: no plan within the limits reaches these bounds
             out.append((sides, self.qp_input(ego, lo, hi, lead_lo, hard)))
         return out

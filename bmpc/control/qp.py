@@ -15,6 +15,7 @@ through ``Problem.solve``; tests check that all three agree.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import clarabel
@@ -131,7 +132,7 @@ class CompiledQP:
         data = self.data
         ix, iv, ia = data.ix
         cost = float(obj) + data.d0 + float(data.D @ theta) + objective_constant(data.weights, n, cfg.vehicle.v_ref, qp)
-        if not (np.isfinite(z).all() and np.isfinite(cost)):
+        if not (np.isfinite(z).all() and math.isfinite(cost)):
             return infeasible(cfg, status, iters, f"{type(self).__name__} returned NaN or inf ({status})")
         return QPResult(True, z[ix : ix + n + 1], z[iv : iv + n + 1], z[ia : ia + n], cost, iters, status)  # views of the solver's own z
 

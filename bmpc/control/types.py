@@ -134,7 +134,7 @@ def check_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]
         stack is not None
         and stack.shape[1:] == (n, 4)
         and np.isfinite(stack).all()
-        and not ((stack[:, :, 0] > stack[:, :, 1]) | (stack[:, :, 2] > stack[:, :, 3])).any()
+        and not (stack[:, :, 0::2] > stack[:, :, 1::2]).any()  # x_min > x_max or y_min > y_max
     ):
         return list(stack)
     obs = []

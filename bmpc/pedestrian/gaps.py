@@ -41,8 +41,8 @@ class GapTracker:
 
     def update(self, av_ids: np.ndarray, av_x: np.ndarray, ped_x: float) -> bool:
         mask = not_passed(self._cfg, av_x, ped_x)
-        now = {int(i) for i in av_ids[mask]}
-        present = {int(i) for i in av_ids}
+        now = set(av_ids[mask].tolist())
+        present = set(np.asarray(av_ids).tolist())
         started = bool((self._approaching - now) & present)
         self._approaching = now
         return started

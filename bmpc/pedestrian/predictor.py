@@ -179,14 +179,12 @@ def curb_bounded(cfg: Config, rects: np.ndarray, mean: np.ndarray, states: np.nd
 
 def rectangles(cfg: Config, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """Over-approximated rectangles (N, 4): mean +- k sigma + half the body size, per axis."""
-    pad = cfg.predictor.k_sigma * np.sqrt(cov[:, _DIAG, _DIAG]) + cfg.pedestrian.body_size / 2  # (N, 2): x, y
+    var = cov.reshape(len(cov), 4)[:, ::3]  # (N, 2): var x, var y (the diagonal of each 2 x 2)
+    pad = cfg.predictor.k_sigma * np.sqrt(var) + cfg.pedestrian.body_size / 2
     out = np.empty((len(mean), 4))
     np.subtract(mean, pad, out=out[:, 0::2])  # x_min, y_min
     np.add(mean, pad, out=out[:, 1::2])  # x_max, y_max
     return out
-
-
-_DIAG = np.array([0, 1])
 
 
 @dataclass(frozen=True)

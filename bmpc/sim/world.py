@@ -155,7 +155,7 @@ class Obstacles:
             self.is_cross += [m.name != "keep" for m in kept]
             self.on_course += [m.on_course for m in kept]
             sign = w.predictor.frame.crossing_sign
-            pedestrians.append((pred.position[0], pred.position[1], pred.velocity[0], pred.velocity[1], sign))
+            pedestrians.append((*pred.position.tolist(), *pred.velocity.tolist(), sign))
             if cfg.safety.emergency_brake:
                 self.estimates.append(emergency.Estimate(w.id, *pred.position, *pred.velocity, *pred.variances))
         # checked once for every AV's plan of the step (the controllers' checks pass them through)
