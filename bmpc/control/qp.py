@@ -228,9 +228,9 @@ class DaqpQP(CompiledQP):
     def solve(self, qp: QPInput) -> QPResult:
         theta = self.theta(qp)
         mapped = csr_times(self._M, theta)
-        f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)
-        f = self._f0 + f_t
-        h = self._h0 + h_t
+        f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)  # this solve's own buffer: the sums below go in place
+        f = np.add(f_t, self._f0, out=f_t)
+        h = np.add(h_t, self._h0, out=h_t)
         try:
             if not self._ready:
                 flag, _ = self._solver.setup(self._H, f, self._GN, h, self._lower)
@@ -260,8 +260,9 @@ class DaqpQP(CompiledQP):
         if worst > 1e-5 and worst > 1e-5 * max(1.0, float(np.abs(h).max())):
             self._ready = False
             return infeasible(self.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
-        z = self._zp0 + zp_t + self._N @ y
-        obj = 0.5 * z @ csr_times(self._Psp, z) + np.add(q_t, self.data.q0, out=q_t) @ z  # q_t: this solve's own
+        z = np.add(zp_t, self._zp0, out=zp_t)
+        z += self._N @ y
+        obj = 0.5 * z @ csr_times(self._Psp, z) + np.add(q_t, self.data.q0, out=q_t) @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
 
 
