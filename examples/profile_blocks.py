@@ -7,7 +7,10 @@ episode each, with light timers around each block of a step, and prints each blo
 episode time and its milliseconds per episode. Run it with one BLAS thread (``OMP_NUM_THREADS=1``,
 as on the workers). The timers wrap methods by name and skip the ones a version lacks, so the same
 script times an older checkout too (``PYTHONPATH=<checkout> python examples/profile_blocks.py``):
-that is how the table's "before" column was made.
+that is how the table's "before" column was made. On a machine whose speed drifts, run the two
+versions at once, one per core (``taskset -c 0 env PYTHONPATH=<checkout> python
+examples/profile_blocks.py 15 & taskset -c 1 python examples/profile_blocks.py 15``), so both see the
+same slow and fast moments.
 
 Blocks: DAQP's own calls (``setup``/``update``/``solve`` of its workspace); the Python around them
 (the rest of ``BMPC.solve_qp``); the rest of the controller (``plan`` of either controller,
