@@ -344,12 +344,12 @@ class Predictor:
         speed = self._speed.speed()
         ped = cfg.pedestrian
         if self.state == State.APPROACH and speed >= 0.8 * ped.speed_min:
-            self._walk_speed = float(np.clip(speed, ped.speed_min, cfg.predictor.speed_bound))
+            self._walk_speed = float(min(max(speed, ped.speed_min), cfg.predictor.speed_bound))  # np.clip's order, on floats
             self._slowing = True  # has walked: from now on a drop in speed means stopping
         wait = 0.0 if self._wait_start is None else t - self._wait_start
         self._cross_speed = self._walk_speed
         if cfg.predictor.road_watch and self.state == State.CROSS:  # a runner crosses at the speed seen
-            self._cross_speed = float(np.clip(max(self._walk_speed, vel[1]), ped.speed_min, cfg.predictor.speed_bound))
+            self._cross_speed = float(min(max(self._walk_speed, vel[1], ped.speed_min), cfg.predictor.speed_bound))
 
         gap_started = self._gaps.update(av_ids, av_x, fr.x(pos[0])) and self._deciding(self.state, pos[0])
         if gap_started:
@@ -369,7 +369,7 @@ class Predictor:
             pos, vel = fr.point(pos), fr.velocity(vel)
             modes = tuple(Mode(m.name, m.probability, m.states, fr.point(m.mean), fr.cov(m.cov), fr.rects(m.rects)) for m in modes)
         gap_p = self._gap_p if self._gap_t is not None else float("nan")
-        var = tuple(float(v) for v in np.diag(self._tracker.P))
+        var = tuple(self._tracker.P.diagonal().tolist())
         return Prediction(t, self.state, pos, vel, p_cross, gap_p, gap_started, modes, var)
 
     def _deciding(self, state: State, x: float) -> bool:
