@@ -36,6 +36,8 @@ def step_positions(dt: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def arrived(cfg: Config, x) -> np.ndarray | bool:
     """Has the AV's front reached the destination (it leaves the road)?"""
+    if isinstance(x, float):  # one AV (the world's step): the same comparison without numpy
+        return x - cfg.vehicle.length / 2 <= cfg.road.destination_x
     return np.asarray(x) - cfg.vehicle.length / 2 <= cfg.road.destination_x
 
 
@@ -55,6 +57,15 @@ def _relative(cfg: Config, av_x, ped_x, ped_y) -> tuple[np.ndarray, np.ndarray]:
 
 
 SWEPT_MARGIN = 1e-3  # [m] pairs this much clear of touching at both ends of a step skip the exact test (both say apart)
+
+
+def lane_clear(cfg: Config, y0: float, y1: float) -> bool:
+    """Does a pedestrian moving from y = ``y0`` to ``y1`` over a step stay ``SWEPT_MARGIN`` clear of
+    every AV's footprint band, on one side, at both ends (so all through the step: no AV can touch
+    them)? ``swept_overlap``'s test along y for one pedestrian, in floats (the world's step asks it of
+    each pedestrian before asking ``swept_overlap`` of every pair)."""
+    dy0, dy1 = y0 - cfg.road.lane_center_y, y1 - cfg.road.lane_center_y
+    return min(abs(dy0), abs(dy1)) > cfg.vehicle.width / 2 + cfg.pedestrian.body_size / 2 + SWEPT_MARGIN and (dy0 > 0) == (dy1 > 0)
 
 
 def swept_overlap(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.ndarray:

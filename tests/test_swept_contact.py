@@ -105,3 +105,28 @@ def test_a_coarse_step_does_not_hide_a_collision(model):
         base = Config(dt=dt, horizon_steps=max(5, round(5.0 / dt)))
         _, log = run_one(base, model, run, "bmpc")
         assert log.count("collision") >= 1, f"dt = {dt}"
+
+
+@settings(max_examples=500, deadline=None)
+@given(
+    x0=st.floats(-30, 30),
+    dx=st.floats(-3, 3),
+    px0=st.floats(-3, 3),
+    px1=st.floats(-3, 3),
+    py0=st.floats(-6, 6),
+    py1=st.floats(-6, 6),
+    nudge=st.sampled_from([None, 0.0, 1e-12, -1e-12, 1e-4, -1e-4]),
+)
+def test_a_pedestrian_clear_of_the_lane_is_touched_by_no_av(x0, dx, px0, px1, py0, py1, nudge):
+    """``lane_clear`` (the world's test before ``swept_overlap``): clear at both ends on one side means
+    no AV anywhere touches them during the step; and it says so only that far from the band."""
+    from bmpc.vehicle import SWEPT_MARGIN, lane_clear
+
+    band = CFG.vehicle.width / 2 + CFG.pedestrian.body_size / 2 + SWEPT_MARGIN
+    if nudge is not None:  # the pedestrian's start at the edge of the clear band
+        py0 = Y + np.copysign(band, py0 - Y) + nudge
+    if lane_clear(CFG, py0, py1):
+        assert not swept_overlap(CFG, x0, x0 + dx, (px0, py0), (px1, py1))
+        assert min(abs(py0 - Y), abs(py1 - Y)) > band
+    else:
+        assert min(abs(py0 - Y), abs(py1 - Y)) <= band or (py0 > Y) != (py1 > Y)

@@ -54,7 +54,7 @@ from bmpc.pedestrian.predictor import Prediction, Predictor
 from bmpc.record import PREDICTION_STRIDE, AVTrack, EpisodeLog, Event, PedTrack
 from bmpc.seeding import pedestrian_streams, streams
 from bmpc.traffic import Spawn, TrafficStream
-from bmpc.vehicle import AV, arrived, overlaps_leader, swept_overlap
+from bmpc.vehicle import AV, arrived, lane_clear, overlaps_leader, swept_overlap
 
 ORIGINS = (("near", 1), ("near", -1), ("far", 1), ("far", -1))
 
@@ -304,12 +304,15 @@ class World:
         present = self.present
         av_before, ped_before = before
         pairs = [(av_id, av, w) for av_id, av in self.avs.items() for w in present]
-        now = np.array([w.truth.position for _, _, w in pairs]).reshape(-1, 2)
-        then = np.array([ped_before.get(w.id, w.truth.position) for _, _, w in pairs]).reshape(-1, 2)
-        x0 = np.array([av_before.get(av_id, av.x) for av_id, av, _ in pairs])
-        x1 = np.array([av.x for _, av, _ in pairs])
-        hits = swept_overlap(cfg, x0, x1, (then[:, 0], then[:, 1]), (now[:, 0], now[:, 1]))  # every pair at once
-        for (av_id, av, w), hit in zip(pairs, hits.tolist(), strict=True):
+        if all(lane_clear(cfg, ped_before.get(w.id, w.truth.position)[1], w.truth.position[1]) for w in present):
+            hits = [False] * len(pairs)  # nobody near the lane (most steps)
+        else:
+            now = np.array([w.truth.position for _, _, w in pairs]).reshape(-1, 2)
+            then = np.array([ped_before.get(w.id, w.truth.position) for _, _, w in pairs]).reshape(-1, 2)
+            x0 = np.array([av_before.get(av_id, av.x) for av_id, av, _ in pairs])
+            x1 = np.array([av.x for _, av, _ in pairs])
+            hits = swept_overlap(cfg, x0, x1, (then[:, 0], then[:, 1]), (now[:, 0], now[:, 1])).tolist()  # every pair at once
+        for (av_id, av, w), hit in zip(pairs, hits, strict=True):
             px, py = w.truth.position
             key = (av_id, w.id)
             if hit and key not in self._in_contact:
@@ -382,9 +385,7 @@ def _log_pedestrian(w: Walker, t: float, retained: tuple) -> None:
     est["gap_p"].append(pred.gap_p)
     rows = [m.rects[PREDICTION_STRIDE - 1 :: PREDICTION_STRIDE] for m in retained]
     track.boxes.append(np.concatenate(rows) if rows else np.zeros((0, 4)))
-    track.box_cross.append(
-        np.concatenate([np.full(len(r), m.name != "keep") for r, m in zip(rows, retained, strict=True)]) if rows else np.zeros(0, bool)
-    )
+    track.box_cross.append(np.repeat(np.array([m.name != "keep" for m in retained], bool), [len(r) for r in rows]))
 
 
 def _log_av(track: AVTrack, t: float, ego: EgoState, plan: Plan, dt: float) -> None:
