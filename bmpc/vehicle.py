@@ -59,13 +59,21 @@ def _relative(cfg: Config, av_x, ped_x, ped_y) -> tuple[np.ndarray, np.ndarray]:
 SWEPT_MARGIN = 1e-3  # [m] pairs this much clear of touching at both ends of a step skip the exact test (both say apart)
 
 
+def clear_bands(cfg: Config) -> tuple[float, float]:
+    """(along x, along y): how far apart [m] an AV's centre and a pedestrian must stay, on one side, at
+    both ends of a step for ``swept_overlap`` (and ``lane_clear``) to call them apart without the
+    exact test: the footprints' half sizes plus ``SWEPT_MARGIN``."""
+    veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2
+    return veh.length / 2 + half_b + SWEPT_MARGIN, veh.width / 2 + half_b + SWEPT_MARGIN
+
+
 def lane_clear(cfg: Config, y0: float, y1: float) -> bool:
     """Does a pedestrian moving from y = ``y0`` to ``y1`` over a step stay ``SWEPT_MARGIN`` clear of
     every AV's footprint band, on one side, at both ends (so all through the step: no AV can touch
     them)? ``swept_overlap``'s test along y for one pedestrian, in floats (the world's step asks it of
     each pedestrian before asking ``swept_overlap`` of every pair)."""
     dy0, dy1 = y0 - cfg.road.lane_center_y, y1 - cfg.road.lane_center_y
-    return min(abs(dy0), abs(dy1)) > cfg.vehicle.width / 2 + cfg.pedestrian.body_size / 2 + SWEPT_MARGIN and (dy0 > 0) == (dy1 > 0)
+    return min(abs(dy0), abs(dy1)) > clear_bands(cfg)[1] and (dy0 > 0) == (dy1 > 0)
 
 
 def swept_overlap(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.ndarray:
@@ -73,10 +81,9 @@ def swept_overlap(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.nda
     ``av_x1`` and the pedestrian from ``ped0`` to ``ped1`` (both linearly)? Exact: the moments
     inside the x band and inside the y band are two intervals of the step; they must meet. When
     every pair stays ``SWEPT_MARGIN`` clear on one axis at both ends (most steps), they cannot."""
-    veh, half_b = cfg.vehicle, cfg.pedestrian.body_size / 2
     dx0, dy0 = _relative(cfg, av_x0, *ped0)
     dx1, dy1 = _relative(cfg, av_x1, *ped1)
-    hx, hy = veh.length / 2 + half_b + SWEPT_MARGIN, veh.width / 2 + half_b + SWEPT_MARGIN
+    hx, hy = clear_bands(cfg)
     apart_y = (np.minimum(np.abs(dy0), np.abs(dy1)) > hy) & (np.sign(dy0) == np.sign(dy1))
     if apart_y.all():  # every pedestrian clear of the lane (most steps): no need to look along it
         return np.zeros(np.shape(dx0), bool)

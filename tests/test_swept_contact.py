@@ -43,16 +43,20 @@ def test_the_swept_distance_is_the_minimum_over_the_step(x0, x1, px0, px1, py0, 
     assert bool(swept_overlap(CFG, x0, x1, (px0, py0), (px1, py1))) >= touched
 
 
+# one step of an AV and a pedestrian: the AV's start and move, the pedestrian's ends
+STEP = {
+    "x0": st.floats(-30, 30),
+    "dx": st.floats(-3, 3),
+    "px0": st.floats(-3, 3),
+    "px1": st.floats(-3, 3),
+    "py0": st.floats(-6, 6),
+    "py1": st.floats(-6, 6),
+}
+NUDGES = [0.0, 1e-12, -1e-12, 1e-4, -1e-4]  # about the edge of a band
+
+
 @settings(max_examples=500, deadline=None)
-@given(
-    x0=st.floats(-30, 30),
-    dx=st.floats(-3, 3),
-    px0=st.floats(-3, 3),
-    px1=st.floats(-3, 3),
-    py0=st.floats(-6, 6),
-    py1=st.floats(-6, 6),
-    nudge=st.sampled_from([0.0, 1e-12, -1e-12, 1e-4, -1e-4]),
-)
+@given(**STEP, nudge=st.sampled_from(NUDGES))
 def test_the_shortcut_for_pairs_clearly_apart_agrees_with_the_intervals(x0, dx, px0, px1, py0, py1, nudge):
     """``swept_overlap``'s shortcut (every pair clear on one axis at both ends) never answers
     otherwise than the exact intervals, also with the pair placed at the bands' edges."""
@@ -108,21 +112,13 @@ def test_a_coarse_step_does_not_hide_a_collision(model):
 
 
 @settings(max_examples=500, deadline=None)
-@given(
-    x0=st.floats(-30, 30),
-    dx=st.floats(-3, 3),
-    px0=st.floats(-3, 3),
-    px1=st.floats(-3, 3),
-    py0=st.floats(-6, 6),
-    py1=st.floats(-6, 6),
-    nudge=st.sampled_from([None, 0.0, 1e-12, -1e-12, 1e-4, -1e-4]),
-)
+@given(**STEP, nudge=st.sampled_from([None, *NUDGES]))
 def test_a_pedestrian_clear_of_the_lane_is_touched_by_no_av(x0, dx, px0, px1, py0, py1, nudge):
     """``lane_clear`` (the world's test before ``swept_overlap``): clear at both ends on one side means
     no AV anywhere touches them during the step; and it says so only that far from the band."""
-    from bmpc.vehicle import SWEPT_MARGIN, lane_clear
+    from bmpc.vehicle import clear_bands, lane_clear
 
-    band = CFG.vehicle.width / 2 + CFG.pedestrian.body_size / 2 + SWEPT_MARGIN
+    band = clear_bands(CFG)[1]
     if nudge is not None:  # the pedestrian's start at the edge of the clear band
         py0 = Y + np.copysign(band, py0 - Y) + nudge
     if lane_clear(CFG, py0, py1):

@@ -42,7 +42,7 @@ class GapTracker:
     def update(self, av_ids: np.ndarray, av_x: np.ndarray, ped_x: float) -> bool:
         mask = not_passed(self._cfg, av_x, ped_x)
         now = set(av_ids[mask].tolist())
-        present = set(np.asarray(av_ids).tolist())
+        present = set(av_ids.tolist())
         started = bool((self._approaching - now) & present)
         self._approaching = now
         return started
