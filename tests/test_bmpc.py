@@ -347,3 +347,54 @@ def test_the_direct_sparse_product_is_scipys_to_the_bit(ctrl):
             for scale in (1e-6, 1.0, 1e4):
                 x = scale * rng.standard_normal(m.shape[1])
                 assert np.array_equal(csr_times(m, x), m @ x)
+
+
+def test_the_unconstrained_optimum_skips_daqp_only_when_it_meets_every_row(cfg):
+    """``DaqpQP.free``: a QP whose unconstrained optimum meets every row gets it without DAQP, equal to
+    DAQP's own answer (``free = None``) to 1e-9; one with a row that binds goes to DAQP."""
+    from bmpc.control.collision import side_bounds
+
+    ctrl = BMPC(cfg)
+    plain = BMPC(cfg, compiled={v: f.data for v, f in ctrl._fast.items()})
+    for fast in plain._fast.values():
+        fast.free = None
+    calls = {"n": 0}
+
+    class Counted:  # DAQP's workspace, its solves counted
+        def __init__(self, solver) -> None:
+            self.solver = solver
+
+        def __getattr__(self, name):
+            return getattr(self.solver, name)
+
+        def solve(self):
+            calls["n"] += 1
+            return self.solver.solve()
+
+    for fast in ctrl._fast.values():
+        fast._solver = Counted(fast._solver)
+    rng = np.random.default_rng(7)
+    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
+    skipped = via_daqp = 0
+    for i in range(60):
+        ego, rect = random_scenario(cfg, rng)
+        wins = windows(cfg, [rect]) if i % 3 else []
+        leader = ego.x - 20.0 - float(rng.uniform(5.0, 14.0)) * ts if i % 2 else None
+        lo, hi = side_bounds(cfg, [rect], wins, ("yield",) * len(wins), cfg.mpc.inactive_bound)
+        qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(leader), bool(i % 4 == 0))
+        before = calls["n"]
+        a, b = ctrl.solve_qp(qp), plain.solve_qp(qp)
+        assert a.feasible == b.feasible and a.fault == b.fault == ""
+        if not b.feasible:
+            assert calls["n"] == before + 1
+            continue
+        np.testing.assert_allclose(a.a, b.a, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+        assert abs(a.cost - b.cost) <= 1e-9 * max(1.0, abs(b.cost))
+        if b.iterations == 1:  # DAQP's first iteration, the unconstrained optimum, was its answer
+            assert calls["n"] == before and a.iterations == 1
+            skipped += 1
+        else:
+            assert calls["n"] == before + 1 and a.iterations == b.iterations
+            via_daqp += 1
+    assert skipped >= 10 and via_daqp >= 10

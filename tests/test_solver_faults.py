@@ -77,6 +77,7 @@ def _inject(monkeypatch, ctrl: BMPC, kind: str) -> None:
         else:
             monkeypatch.setattr(fast, "_solver", FaultyDaqp(kind, cfg.horizon_steps))
             monkeypatch.setattr(fast, "_ready", False)
+            monkeypatch.setattr(fast, "free", None)  # every QP to DAQP, even one whose unconstrained optimum is feasible
 
 
 @pytest.mark.parametrize(("solver", "kind"), CASES)
@@ -114,11 +115,12 @@ def test_episode_goes_on_and_the_recording_shows_the_fault(cfg, model, tmp_path)
         calls["n"] += 1
         if calls["n"] % 97 == 0:  # every 97th QP hits DAQP's iteration limit
             fast = ctrl._fast[(False, False)]
-            saved, fast._solver, fast._ready = fast._solver, FaultyDaqp("iterations", cfg.horizon_steps), True
+            saved = fast._solver, fast.free
+            fast._solver, fast._ready, fast.free = FaultyDaqp("iterations", cfg.horizon_steps), True, None
             try:
                 return fast.solve(qp)
             finally:
-                fast._solver = saved
+                fast._solver, fast.free = saved
         return real(qp)
 
     ctrl.solve_qp = sometimes_faulty

@@ -183,10 +183,13 @@ class DaqpQP(CompiledQP):
     The equalities (initial state and dynamics) E z = e(theta) are eliminated once: z = z_p(theta)
     + N y with N an orthonormal basis of ker E and z_p = E^+ e(theta) (both from the SVD of E), so
     the QP in y (one coordinate per control input) has the dense, positive definite Hessian N'PN
-    and the inequality rows G N y <= h(theta) - G z_p(theta). All matrices are constant; each solve
-    computes two small matrix-vector products and updates DAQP's workspace (allocated once), starting
-    from an empty working set. Same problem, same optimum as Clarabel's, to solver tolerance; a
-    returned point is checked against the constraints before it is used."""
+    and the inequality rows G N y <= h(theta) - G z_p(theta). All matrices are constant. Each solve
+    first takes the unconstrained optimum y = -H^{-1} f (``free``, from the Cholesky factor of H):
+    when it meets every row it is the QP's optimum, the point DAQP's first iteration (an empty
+    working set) would stop at, and DAQP is not called (most QPs of a simulation: nothing binds).
+    Otherwise DAQP's workspace (allocated once) is updated and solved from an empty working set.
+    Same problem, same optimum as Clarabel's, to solver tolerance; a point DAQP returns is checked
+    against the constraints before it is used."""
 
     def __init__(self, cfg: Config, data: QPData) -> None:
         import daqp
@@ -219,6 +222,11 @@ class DaqpQP(CompiledQP):
         self._parts = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(cuts))
         self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
         self._lower = np.full(self._GN.shape[0], -1e30)  # one-sided rows: G N y <= h
+        # -H^{-1}: the unconstrained optimum y = -H^{-1} f; when it meets every row it is the QP's optimum
+        # (DAQP's own first iteration ends there), and DAQP is not called (``free``: None calls it always)
+        c = np.linalg.cholesky(self._H)
+        c_inv = np.linalg.inv(c)
+        self.free: np.ndarray | None = -(c_inv.T @ c_inv)
         self._solver = daqp.Model()
         settings = self._solver.settings
         settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
@@ -231,16 +239,21 @@ class DaqpQP(CompiledQP):
         f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)  # this solve's own buffer: the sums below go in place
         f = np.add(f_t, self._f0, out=f_t)
         h = np.add(h_t, self._h0, out=h_t)
+        if self.free is not None:
+            y = self.free @ f
+            residual = self._GN @ y
+            residual -= h
+            if residual.max() <= 0.0:  # every row met (NaN is not): one iteration of the active-set method
+                return self._result(qp, theta, y, zp_t, q_t, 1)
         try:
-            if not self._ready:
-                flag, _ = self._solver.setup(self._H, f, self._GN, h, self._lower)
+            if not self._ready:  # the workspace set up on a QP that y = 0 meets (DAQP's setup refuses an infeasible one)
+                flag, _ = self._solver.setup(self._H, np.zeros_like(f), self._GN, np.ones_like(h), self._lower)
                 if flag < 0:
                     raise RuntimeError(f"setup exit flag {flag}")
                 self._ready = True
-            else:
-                # a cold start each time: DAQP 0.11 warm-started from the previous working set can call a
-                # primal-infeasible QP solved (seen in the tests), so the working set is cleared
-                self._solver.update(f=f, bupper=h, sense=self._sense)
+            # a cold start each time: DAQP 0.11 warm-started from the previous working set can call a
+            # primal-infeasible QP solved (seen in the tests), so the working set is cleared
+            self._solver.update(f=f, bupper=h, sense=self._sense)
             y, _, exitflag, info = self._solver.solve()
         except Exception as exc:  # a solver that raises is a fault of this step, not of the run
             self._ready = False
@@ -260,6 +273,10 @@ class DaqpQP(CompiledQP):
         if worst > 1e-5 and worst > 1e-5 * max(1.0, float(np.abs(h).max())):
             self._ready = False
             return infeasible(self.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
+        return self._result(qp, theta, y, zp_t, q_t, iters)
+
+    def _result(self, qp: QPInput, theta: np.ndarray, y: np.ndarray, zp_t: np.ndarray, q_t: np.ndarray, iters: int) -> QPResult:
+        """The result of the optimum ``y`` (z = z_p + N y), summed in the solve's own buffers."""
         z = np.add(zp_t, self._zp0, out=zp_t)
         z += self._N @ y
         obj = 0.5 * z @ csr_times(self._Psp, z) + np.add(q_t, self.data.q0, out=q_t) @ z
