@@ -98,16 +98,6 @@ class Frame:
             out[..., 2], out[..., 3] = self.y(r[..., 3]), self.y(r[..., 2])
         return out
 
-    def cov(self, c: np.ndarray) -> np.ndarray:
-        """Position covariances (..., 2, 2): one mirror flips the sign of the cross term."""
-        c = np.asarray(c, dtype=float)
-        if self.mirrored_x == self.mirrored_y:
-            return c
-        out = c.copy()
-        out[..., 0, 1] = -c[..., 0, 1]
-        out[..., 1, 0] = -c[..., 1, 0]
-        return out
-
     def lane_y(self, cfg: Config) -> tuple[float, float]:
         """(y_min, y_max) of the AV lane in this frame's local coordinates [m]."""
         lo, hi = cfg.road.lane_y

@@ -49,6 +49,14 @@ def test_modes_shapes_and_probabilities(cfg, model):
     assert any(m.name.startswith("cross-gap") for m in p.modes)  # the first AV passes within 5 s
     for m in p.modes:
         assert m.rects.shape == (n, 4) and m.mean.shape == (n, 2) and m.cov.shape == (n, 2, 2)
+        # the rectangles are the mean +- k sigma + half the body of the covariance's diagonal
+        np.testing.assert_array_equal(m.cov[:, [0, 1], [0, 1]], m.var)
+        np.testing.assert_array_equal(m.cov[:, 0, 1], np.full(n, m.cov_xy))
+        pad = cfg.predictor.k_sigma * np.sqrt(m.var) + cfg.pedestrian.body_size / 2
+        np.testing.assert_array_equal(
+            m.rects,
+            np.column_stack([m.mean[:, 0] - pad[:, 0], m.mean[:, 0] + pad[:, 0], m.mean[:, 1] - pad[:, 1], m.mean[:, 1] + pad[:, 1]]),
+        )
         assert (m.rects[:, 0] <= m.rects[:, 1]).all() and (m.rects[:, 2] <= m.rects[:, 3]).all()
     assert 0.0 <= p.p_cross <= 1.0
     assert abs(p.p_cross - (1 - p.modes[0].probability)) < 1e-9

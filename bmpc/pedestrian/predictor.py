@@ -177,9 +177,9 @@ def curb_bounded(cfg: Config, rects: np.ndarray, mean: np.ndarray, states: np.nd
     return out
 
 
-def rectangles(cfg: Config, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Over-approximated rectangles (N, 4): mean +- k sigma + half the body size, per axis."""
-    var = cov.reshape(len(cov), 4)[:, ::3]  # (N, 2): var x, var y (the diagonal of each 2 x 2)
+def rectangles(cfg: Config, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """Over-approximated rectangles (N, 4): mean +- k sigma + half the body size, per axis (``var``:
+    (N, 2), the variances of x and y: the diagonal of each row's covariance)."""
     pad = cfg.predictor.k_sigma * np.sqrt(var) + cfg.pedestrian.body_size / 2
     out = np.empty((len(mean), 4))
     np.subtract(mean, pad, out=out[:, 0::2])  # x_min, y_min
@@ -227,8 +227,17 @@ class Mode:
     probability: float
     states: np.ndarray  # (N,) int, State values
     mean: np.ndarray  # (N, 2) [m]
-    cov: np.ndarray  # (N, 2, 2) [m^2]
+    var: np.ndarray  # (N, 2) the variances of x and y [m^2]
+    cov_xy: float  # their covariance, the same at every row (the filter's: the growth is along the axes) [m^2]
     rects: np.ndarray  # (N, 4) x_min, x_max, y_min, y_max [m]
+
+    @property
+    def cov(self) -> np.ndarray:
+        """(N, 2, 2) the position covariance at each row [m^2]."""
+        out = np.empty((len(self.var), 2, 2))
+        out[:, 0, 0], out[:, 1, 1] = self.var[:, 0], self.var[:, 1]
+        out[:, 0, 1] = out[:, 1, 0] = self.cov_xy
+        return out
 
     @property
     def on_course(self) -> bool:
@@ -367,7 +376,8 @@ class Predictor:
         p_cross = float(sum(m.probability for m in modes if m.name != "keep"))
         if fr.mirrored_x or fr.mirrored_y:
             pos, vel = fr.point(pos), fr.velocity(vel)
-            modes = tuple(Mode(m.name, m.probability, m.states, fr.point(m.mean), fr.cov(m.cov), fr.rects(m.rects)) for m in modes)
+            sign = -1.0 if fr.mirrored_x != fr.mirrored_y else 1.0  # one mirror flips the sign of the cross term
+            modes = tuple(Mode(m.name, m.probability, m.states, fr.point(m.mean), m.var, sign * m.cov_xy, fr.rects(m.rects)) for m in modes)
         gap_p = self._gap_p if self._gap_t is not None else float("nan")
         var = tuple(self._tracker.P.diagonal().tolist())
         return Prediction(t, self.state, pos, vel, p_cross, gap_p, gap_started, modes, var)
@@ -405,6 +415,12 @@ class Predictor:
 
     def _mode_cov(self, states: np.ndarray) -> np.ndarray:
         """(N, 2, 2): P_pos + t_k^2 Sigma_v for the direction of motion of the state at row k."""
+        var = self._mode_var(states)
+        P = self._tracker.P
+        return Mode("", 1.0, states, var, var, float(P[0, 1]), var).cov
+
+    def _mode_var(self, states: np.ndarray) -> np.ndarray:
+        """(N, 2): the diagonal of ``_mode_cov`` (what the rectangles take), without the rest."""
         key = states.tobytes()
         g = self._growths.get(key)
         if g is None:
@@ -412,16 +428,16 @@ class Predictor:
                 self._growths.clear()
             g = self._growths[key] = _growth(self.cfg.predictor, self._t2, states)
         P = self._tracker.P
-        cov = np.repeat(P[None, :2, :2], len(states), axis=0)
+        var = np.empty((len(states), 2))
         if self.cfg.predictor.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
             sx = np.sqrt(g.sx**2 + np.where(g.along_x, P[2, 2], 0.0))
             sy = np.sqrt(g.sy**2 + np.where(g.crossing, P[3, 3], 0.0))
-            cov[:, 0, 0] += self._t2 * sx**2
-            cov[:, 1, 1] += self._t2 * sy**2
+            np.add(P[0, 0], self._t2 * sx**2, out=var[:, 0])
+            np.add(P[1, 1], self._t2 * sy**2, out=var[:, 1])
         else:
-            cov[:, 0, 0] += g.add_x
-            cov[:, 1, 1] += g.add_y
-        return cov
+            np.add(P[0, 0], g.add_x, out=var[:, 0])
+            np.add(P[1, 1], g.add_y, out=var[:, 1])
+        return var
 
     def _cross_path(self, start: np.ndarray, ts: np.ndarray, states: np.ndarray) -> np.ndarray:
         """Walk +y at the crossing speed (the walking speed; with ``road_watch`` at least the speed
@@ -479,13 +495,14 @@ class Predictor:
                 ps = self._p_accept(np.stack(feats))
                 branches += [(f"cross-gap-{i}", k + 1, float(p)) for i, (k, p) in enumerate(zip(starts, ps, strict=True))]
         modes, remaining = [], 1.0
+        cov_xy = float(self._tracker.P[0, 1])
 
         def mode(name: str, prob: float, mean: np.ndarray, states: np.ndarray) -> Mode:
-            cov = self._mode_cov(states)
-            rects = rectangles(cfg, mean, cov)
+            var = self._mode_var(states)
+            rects = rectangles(cfg, mean, var)
             if cfg.predictor.rectangle_growth == "drift":  # on the sidewalk the drift toward the road stops at the curb
                 rects = curb_bounded(cfg, rects, mean, states)
-            return Mode(name, prob, states, mean, cov, rects)
+            return Mode(name, prob, states, mean, var, cov_xy, rects)
 
         for name, k0, p in branches:
             prob = remaining * p
@@ -511,4 +528,5 @@ class ConstantVelocityPredictor:
         """Mean positions (N, 2) and rectangles (N, 4) over the horizon."""
         pos, vel = self._tracker.update(np.asarray(z, dtype=float))
         mean = pos[None, :] + vel[None, :] * self._tracker.steps[:, None]
-        return mean, rectangles(self.cfg, mean, self._tracker.horizon_cov())
+        cov = self._tracker.horizon_cov()
+        return mean, rectangles(self.cfg, mean, np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1))
