@@ -184,10 +184,11 @@ class DaqpQP(CompiledQP):
     + N y with N an orthonormal basis of ker E and z_p = E^+ e(theta) (both from the SVD of E), so
     the QP in y (one coordinate per control input) has the dense, positive definite Hessian N'PN
     and the inequality rows G N y <= h(theta) - G z_p(theta). All matrices are constant. Each solve
-    first takes the unconstrained optimum y = -H^{-1} f (``free``, from the Cholesky factor of H):
-    when it meets every row it is the QP's optimum, the point DAQP's first iteration (an empty
-    working set) would stop at, and DAQP is not called (most QPs of a simulation: nothing binds).
-    Otherwise DAQP's workspace (allocated once) is updated and solved from an empty working set.
+    first takes the unconstrained optimum y = -H^{-1} f(theta) (``free``: H from its Cholesky factor;
+    y, its rows' residuals and its z are affine in theta, so one sparse product gives them): when it
+    meets every row it is the QP's optimum, the point DAQP's first iteration (an empty working set)
+    would stop at, and DAQP is not called (most QPs of a simulation: nothing binds). Otherwise DAQP's
+    workspace (allocated once) is updated and solved from an empty working set.
     Same problem, same optimum as Clarabel's, to solver tolerance; a point DAQP returns is checked
     against the constraints before it is used."""
 
@@ -222,11 +223,20 @@ class DaqpQP(CompiledQP):
         self._parts = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(cuts))
         self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
         self._lower = np.full(self._GN.shape[0], -1e30)  # one-sided rows: G N y <= h
-        # -H^{-1}: the unconstrained optimum y = -H^{-1} f; when it meets every row it is the QP's optimum
-        # (DAQP's own first iteration ends there), and DAQP is not called (``free``: None calls it always)
-        c = np.linalg.cholesky(self._H)
-        c_inv = np.linalg.inv(c)
-        self.free: np.ndarray | None = -(c_inv.T @ c_inv)
+        # The unconstrained optimum y = -H^{-1} f(theta) is affine in theta, and so are its rows' residuals
+        # G N y - h(theta) and its z = z_p(theta) + N y: all three (with q(theta), for the cost) in one
+        # sparse product. When it meets every row it is the QP's optimum (DAQP's own first iteration ends
+        # there), and DAQP is not called (``free``: None calls it always).
+        c_inv = np.linalg.inv(np.linalg.cholesky(self._H))
+        h_inv = c_inv.T @ c_inv
+        y_t, y_0 = -h_inv @ self._fT.toarray(), -h_inv @ self._f0  # y = y_0 + y_t theta
+        free_t = np.vstack([self._GN @ y_t - self._hT.toarray(), self._zpB.toarray() + N @ y_t, data.Q])
+        self.free: tuple[sp.csr_array, np.ndarray] | None = (
+            sparse(free_t),
+            np.concatenate([self._GN @ y_0 - self._h0, self._zp0 + N @ y_0, data.q0]),
+        )
+        n_rows, nz = self._GN.shape[0], len(zp0)
+        self._free_parts = (slice(0, n_rows), slice(n_rows, n_rows + nz), slice(n_rows + nz, n_rows + 2 * nz))
         self._solver = daqp.Model()
         settings = self._solver.settings
         settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
@@ -235,16 +245,17 @@ class DaqpQP(CompiledQP):
 
     def solve(self, qp: QPInput) -> QPResult:
         theta = self.theta(qp)
+        if self.free is not None:
+            free_t, free_0 = self.free
+            mapped = csr_times(free_t, theta)
+            mapped += free_0
+            residual, z, q = (mapped[sl] for sl in self._free_parts)
+            if residual.max() <= 0.0:  # every row met (NaN is not): one iteration of the active-set method
+                return self.result(qp, theta, z, 0.5 * z @ csr_times(self._Psp, z) + q @ z, 1, "Solved")
         mapped = csr_times(self._M, theta)
         f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)  # this solve's own buffer: the sums below go in place
         f = np.add(f_t, self._f0, out=f_t)
         h = np.add(h_t, self._h0, out=h_t)
-        if self.free is not None:
-            y = self.free @ f
-            residual = self._GN @ y
-            residual -= h
-            if residual.max() <= 0.0:  # every row met (NaN is not): one iteration of the active-set method
-                return self._result(qp, theta, y, zp_t, q_t, 1)
         try:
             if not self._ready:  # the workspace set up on a QP that y = 0 meets (DAQP's setup refuses an infeasible one)
                 flag, _ = self._solver.setup(self._H, np.zeros_like(f), self._GN, np.ones_like(h), self._lower)
@@ -273,10 +284,6 @@ class DaqpQP(CompiledQP):
         if worst > 1e-5 and worst > 1e-5 * max(1.0, float(np.abs(h).max())):
             self._ready = False
             return infeasible(self.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
-        return self._result(qp, theta, y, zp_t, q_t, iters)
-
-    def _result(self, qp: QPInput, theta: np.ndarray, y: np.ndarray, zp_t: np.ndarray, q_t: np.ndarray, iters: int) -> QPResult:
-        """The result of the optimum ``y`` (z = z_p + N y), summed in the solve's own buffers."""
         z = np.add(zp_t, self._zp0, out=zp_t)
         z += self._N @ y
         obj = 0.5 * z @ csr_times(self._Psp, z) + np.add(q_t, self.data.q0, out=q_t) @ z
