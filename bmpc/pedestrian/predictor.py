@@ -219,6 +219,14 @@ def _growth_table(p: PredictorConfig, n: int, dt: float) -> dict[bytes, _Growth]
     return {}
 
 
+def covariance(var: np.ndarray, cov_xy: float) -> np.ndarray:
+    """(N, 2, 2) covariances from the variances of x and y (N, 2) and their covariance."""
+    out = np.empty((len(var), 2, 2))
+    out[:, 0, 0], out[:, 1, 1] = var[:, 0], var[:, 1]
+    out[:, 0, 1] = out[:, 1, 0] = cov_xy
+    return out
+
+
 @dataclass(frozen=True)
 class Mode:
     """One branch of the automaton over the horizon; arrays have one row per step k = 0..N-1."""
@@ -234,10 +242,7 @@ class Mode:
     @property
     def cov(self) -> np.ndarray:
         """(N, 2, 2) the position covariance at each row [m^2]."""
-        out = np.empty((len(self.var), 2, 2))
-        out[:, 0, 0], out[:, 1, 1] = self.var[:, 0], self.var[:, 1]
-        out[:, 0, 1] = out[:, 1, 0] = self.cov_xy
-        return out
+        return covariance(self.var, self.cov_xy)
 
     @property
     def on_course(self) -> bool:
@@ -415,9 +420,7 @@ class Predictor:
 
     def _mode_cov(self, states: np.ndarray) -> np.ndarray:
         """(N, 2, 2): P_pos + t_k^2 Sigma_v for the direction of motion of the state at row k."""
-        var = self._mode_var(states)
-        P = self._tracker.P
-        return Mode("", 1.0, states, var, var, float(P[0, 1]), var).cov
+        return covariance(self._mode_var(states), float(self._tracker.P[0, 1]))
 
     def _mode_var(self, states: np.ndarray) -> np.ndarray:
         """(N, 2): the diagonal of ``_mode_cov`` (what the rectangles take), without the rest."""
