@@ -85,8 +85,6 @@ def swept_overlap(cfg: Config, av_x0, av_x1, ped0: tuple, ped1: tuple) -> np.nda
     dx1, dy1 = _relative(cfg, av_x1, *ped1)
     hx, hy = clear_bands(cfg)
     apart_y = (np.minimum(np.abs(dy0), np.abs(dy1)) > hy) & (np.sign(dy0) == np.sign(dy1))
-    if apart_y.all():  # every pedestrian clear of the lane (most steps): no need to look along it
-        return np.zeros(np.shape(dx0), bool)
     apart_x = (np.minimum(np.abs(dx0), np.abs(dx1)) > hx) & (np.sign(dx0) == np.sign(dx1))
     if (apart_x | apart_y).all():
         return np.zeros(np.shape(dx0), bool)

@@ -10,7 +10,12 @@ script times an older checkout too (``PYTHONPATH=<checkout> python examples/prof
 that is how the table's "before" column was made. On a machine whose speed drifts, run the two
 versions at once, one per core (``taskset -c 0 env PYTHONPATH=<checkout> python
 examples/profile_blocks.py 15 & taskset -c 1 python examples/profile_blocks.py 15``), so both see the
-same slow and fast moments.
+same slow and fast moments. When the two cores do not run at the same speed either, run both on
+one core at once with ``--cpu`` (each times its own CPU time, ``time.process_time``; the scheduler
+interleaves them every few milliseconds, so both see the same core): ``taskset -c 0 env
+PYTHONPATH=<checkout> python examples/profile_blocks.py 15 --cpu & taskset -c 0 python
+examples/profile_blocks.py 15 --cpu`` (the B-MPC phases overlap; the faster version reaches its
+baseline episodes first). It also prints how many of the B-MPC's QPs DAQP solved.
 
 Blocks: DAQP's own calls (``setup``/``update``/``solve`` of its workspace); the Python around them
 (the rest of ``BMPC.solve_qp``); the rest of the controller (``plan`` of either controller,
@@ -33,15 +38,17 @@ CLOCK = time.perf_counter
 class _Timers:
     def __init__(self) -> None:
         self.seconds: collections.Counter[str] = collections.Counter()
+        self.calls: collections.Counter[str] = collections.Counter()
         self._restore: list[tuple[object, str, object]] = []
 
     def wrap(self, owner: object, attr: str, block: str) -> None:
         if not hasattr(owner, attr):
             return
         inner = getattr(owner, attr)
-        seconds = self.seconds
+        seconds, calls = self.seconds, self.calls
 
         def timed(*args, **kwargs):
+            calls[block] += 1
             t0 = CLOCK()
             try:
                 return inner(*args, **kwargs)
@@ -60,8 +67,8 @@ class _Timers:
 class _TimedDaqp:
     """DAQP's workspace with its three calls timed (the rest passed through)."""
 
-    def __init__(self, solver, seconds: collections.Counter) -> None:
-        self._solver, self._seconds = solver, seconds
+    def __init__(self, solver, seconds: collections.Counter, calls: collections.Counter) -> None:
+        self._solver, self._seconds, self._calls = solver, seconds, calls
 
     def __getattr__(self, name):
         return getattr(self._solver, name)
@@ -80,6 +87,7 @@ class _TimedDaqp:
         return self._timed("update", *args, **kwargs)
 
     def solve(self, *args, **kwargs):
+        self._calls["daqp"] += 1
         return self._timed("solve", *args, **kwargs)
 
 
@@ -112,13 +120,15 @@ def _instrumented():
     timers.wrap(world, "_log_pedestrian", "recording")
     timers.wrap(world, "_log_av", "recording")
     try:
-        yield timers.seconds
+        yield timers
     finally:
         timers.restore()
 
 
-def profile(n: int, model_path: Path) -> dict[str, dict[str, float]]:
-    """{controller: {block: milliseconds per episode}}, with "episode" the whole."""
+def profile(n: int, model_path: Path, qps: dict[str, float] | None = None) -> dict[str, dict[str, float]]:
+    """{controller: {block: milliseconds per episode}}, with "episode" the whole. ``qps``, if
+    given, gets the B-MPC's QPs per episode ("qps") and those DAQP solved ("daqp"); the others took
+    the unconstrained optimum (``DaqpQP.free``)."""
     from bmpc import record
     from bmpc.config import Config
     from bmpc.control import BMPC
@@ -126,14 +136,16 @@ def profile(n: int, model_path: Path) -> dict[str, dict[str, float]]:
 
     cfg, model = Config(), _load_model(model_path)
     out = {}
-    with _instrumented() as seconds:
+    with _instrumented() as timers:
+        seconds, calls = timers.seconds, timers.calls
         ctrl = BMPC(cfg)
         for fast in ctrl._fast.values():
             if hasattr(fast, "_solver"):
-                fast._solver = _TimedDaqp(fast._solver, seconds)
+                fast._solver = _TimedDaqp(fast._solver, seconds, calls)
         for controller in ("bmpc", "baseline"):
             run_episode(cfg, model, controller, 0, 0, ctrl)  # warm-up
             seconds.clear()
+            calls.clear()
             total = 0.0
             for i in range(n):
                 t0 = CLOCK()
@@ -152,6 +164,8 @@ def profile(n: int, model_path: Path) -> dict[str, dict[str, float]]:
                 "episode": total,
             }
             out[controller] = {k: 1000.0 * v / n for k, v in blocks.items()}
+            if controller == "bmpc" and qps is not None:
+                qps.update(qps=calls["qp"] / n, daqp=calls["daqp"] / n)
     return out
 
 
@@ -159,16 +173,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("n", nargs="?", type=int, default=15, help="episodes per controller (default 15)")
     parser.add_argument("--model", type=Path, default=Path("data/models/gap_acceptance.skops"), help="the gap model (bmpc train-ped)")
+    parser.add_argument("--cpu", action="store_true", help="time this process's CPU time, not the wall clock (two versions on one core)")
     args = parser.parse_args()
     if args.n < 1:
         parser.error(f"N must be at least 1, got {args.n}")
     if not args.model.is_file():
         parser.error(f"--model {args.model}: no such file (bmpc train-ped makes it)")
-    for controller, blocks in profile(args.n, args.model).items():
+    if args.cpu:
+        global CLOCK
+        CLOCK = time.process_time
+    qps: dict[str, float] = {}
+    for controller, blocks in profile(args.n, args.model, qps).items():
         episode = blocks.pop("episode")
         print(f"{controller}: {episode:.0f} ms per episode ({args.n} episodes)")
         for name, ms in blocks.items():
             print(f"  {name:24s} {100.0 * ms / episode:5.1f} %  {ms:7.1f} ms")
+    if qps.get("qps"):
+        free = 100.0 * (1.0 - qps["daqp"] / qps["qps"])
+        print(f"bmpc QPs: {qps['qps']:.0f} per episode, {free:.1f} % without DAQP (the unconstrained optimum met every row)")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,9 @@ def test_the_blocks_add_up_to_the_episode_and_the_timers_come_off(model_file):
     from bmpc.sim import world
 
     plan, log_av = BMPC.plan, world._log_av
-    result = _script().profile(1, model_file)
+    qps: dict[str, float] = {}
+    result = _script().profile(1, model_file, qps)
+    assert qps["qps"] >= qps["daqp"] >= 0 and qps["qps"] > 0  # the B-MPC's QPs, those DAQP solved among them
     assert set(result) == {"bmpc", "baseline"}
     for controller, blocks in result.items():
         episode = blocks.pop("episode")

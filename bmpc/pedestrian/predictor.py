@@ -189,7 +189,7 @@ def rectangles(cfg: Config, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Growth:
-    """What a mode's covariance growth takes from its states alone (``Predictor._mode_cov``)."""
+    """What a mode's covariance growth takes from its states alone (``Predictor._mode_var``)."""
 
     along_x: np.ndarray  # (N,) walking along the sidewalk (approach, walk away)
     crossing: np.ndarray  # (N,)
