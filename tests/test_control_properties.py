@@ -187,8 +187,11 @@ def test_on_course_flags_limit_the_options_to_the_present_course():
 
 
 def _rollout_by_steps(cfg: Config, ego: EgoState, accels: np.ndarray):
-    """The rollout's definition, one Euler step at a time."""
-    from bmpc.control.types import no_reverse
+    """The rollout's definition, one Euler step at a time, in plain Python (``no_reverse`` too: the
+    compiled kernel's own source, run by the interpreter)."""
+    from bmpc.control.types import _no_reverse
+
+    no_reverse = _no_reverse.py_func
 
     n, dt = cfg.horizon_steps, cfg.dt
     x, v, a = np.empty(n + 1), np.empty(n + 1), np.array(accels, dtype=float)
@@ -202,7 +205,7 @@ def _rollout_by_steps(cfg: Config, ego: EgoState, accels: np.ndarray):
 
 @SETTINGS
 @given(ego=egos, accel=st.floats(-10, 4), noise=st.lists(st.floats(-3, 3), min_size=CFG.horizon_steps, max_size=CFG.horizon_steps))
-def test_vectorised_rollout_is_the_step_by_step_one_bit_for_bit(ego, accel, noise):
+def test_compiled_rollout_is_the_step_by_step_one_bit_for_bit(ego, accel, noise):
     from bmpc.control.types import rollout
 
     ego = EgoState(ego.x, ego.v, ego.a)

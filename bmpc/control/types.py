@@ -10,6 +10,7 @@ from typing import Protocol
 import numpy as np
 
 from bmpc.config import Config
+from bmpc.jit import kernel
 
 STATUSES = ("optimal", "optimal-hard", "fallback", "rule")
 
@@ -152,33 +153,46 @@ def check_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]
 
 def no_reverse(v: float, accel: float, dt: float) -> float:
     """The acceleration nearest ``accel`` with v + dt * accel >= 0 in floating point."""
+    return _no_reverse(float(v), float(accel), float(dt))
+
+
+@kernel
+def _no_reverse(v: float, accel: float, dt: float) -> float:
     accel = max(accel, -v / dt)
     while v + dt * accel < 0.0:
-        accel = float(np.nextafter(accel, np.inf))
+        accel = np.nextafter(accel, np.inf)
     return accel
 
 
 def rollout(cfg: Config, ego: EgoState, accels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Euler-integrate accelerations (clipped so the speed never goes below 0): x, v (N+1) and a (N).
 
-    One loop over the horizon's floats (cheaper than a dozen numpy calls on 50 numbers): x <- x -
-    dt v, v <- v + dt a; from the first step where the speed would go below 0 on, each acceleration
-    is clipped (``no_reverse``) and the speed held at 0 or above."""
-    n, dt = cfg.horizon_steps, cfg.dt
+    x <- x - dt v, v <- v + dt a, one compiled loop over the horizon (``bmpc.jit``); from the first
+    step where the speed would go below 0 on, each acceleration is clipped (``no_reverse``) and the
+    speed held at 0 or above."""
+    n = cfg.horizon_steps
     a = np.array(accels, dtype=float)
-    if len(a) != n:
-        raise ValueError(f"accels must have {n} values (one per step of the horizon), got {len(a)}")
-    x, v = float(ego.x), float(ego.v)
-    xs, vs = [x], [v]
+    if a.shape != (n,):
+        raise ValueError(f"accels must have {n} values (one per step of the horizon), got shape {a.shape}")
+    xs, vs = _rollout(float(ego.x), float(ego.v), a, float(cfg.dt))
+    return xs, vs, a
+
+
+@kernel
+def _rollout(x: float, v: float, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The loop of ``rollout``: fills x and v, clips ``a`` in place."""
+    n = len(a)
+    xs, vs = np.empty(n + 1), np.empty(n + 1)
+    xs[0], vs[0] = x, v
     clipping = False
-    for k, ak in enumerate(a.tolist()):
+    for k in range(n):
+        ak = a[k]
         if not clipping and (ak < -v / dt or v + dt * ak < 0.0):
             clipping = True
         if clipping:
-            a[k] = ak = no_reverse(v, ak, dt)
+            a[k] = ak = _no_reverse(v, ak, dt)
             x, v = x - dt * v, max(v + dt * ak, 0.0)
         else:
             x, v = x - dt * v, v + dt * ak
-        xs.append(x)
-        vs.append(v)
-    return np.array(xs), np.array(vs), a
+        xs[k + 1], vs[k + 1] = x, v
+    return xs, vs
