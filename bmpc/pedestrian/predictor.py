@@ -64,6 +64,7 @@ from numpy import dot
 from bmpc.config import Config
 from bmpc.config import Predictor as PredictorConfig
 from bmpc.frame import Frame
+from bmpc.jit import kernel
 from bmpc.pedestrian.features import SpeedWindow, feature_vector
 from bmpc.pedestrian.gap_probability import Acceptance
 from bmpc.pedestrian.gaps import GapTracker, gap_duration
@@ -167,41 +168,121 @@ def curb_bounded(cfg: Config, rects: np.ndarray, mean: np.ndarray, states: np.nd
     a sidewalk (the near one, or the far one a crossing walks away on), stops at that curb (plus half
     the body: someone at the curb's edge); a crossing mode, or a pedestrian on the road, keeps the
     full growth."""
-    half = cfg.pedestrian.body_size / 2
-    near, far = cfg.road.near_curb_y, cfg.road.far_curb_y
-    walking = states != int(State.CROSS)
-    out = rects.copy()
-    on_near, on_far = walking & (mean[:, 1] <= near), walking & (mean[:, 1] >= far)
-    out[:, 3] = np.where(on_near, np.minimum(rects[:, 3], np.maximum(near + half, mean[:, 1] + half)), rects[:, 3])
-    out[:, 2] = np.where(on_far, np.maximum(rects[:, 2], np.minimum(far - half, mean[:, 1] - half)), rects[:, 2])
+    out = np.array(rects, dtype=float)
+    _curb_rows(out, np.asarray(mean, dtype=float), np.asarray(states, dtype=np.int64), *_curbs(cfg))
     return out
 
 
 def rectangles(cfg: Config, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
     """Over-approximated rectangles (N, 4): mean +- k sigma + half the body size, per axis (``var``:
     (N, 2), the variances of x and y: the diagonal of each row's covariance)."""
-    pad = cfg.predictor.k_sigma * np.sqrt(var) + cfg.pedestrian.body_size / 2
     out = np.empty((len(mean), 4))
-    np.subtract(mean, pad, out=out[:, 0::2])  # x_min, y_min
-    np.add(mean, pad, out=out[:, 1::2])  # x_max, y_max
+    _box_rows(out, np.asarray(mean, dtype=float), np.asarray(var, dtype=float), cfg.predictor.k_sigma, cfg.pedestrian.body_size / 2)
     return out
 
 
-@dataclass(frozen=True)
-class _Growth:
-    """What a mode's covariance growth takes from its states alone (``Predictor._mode_var``)."""
-
-    along_x: np.ndarray  # (N,) walking along the sidewalk (approach, walk away)
-    crossing: np.ndarray  # (N,)
-    sx: np.ndarray  # (N,) velocity uncertainty along x [m/s]
-    sy: np.ndarray  # (N,) ... along y
-    add_x: np.ndarray  # (N,) t_k^2 sx^2
-    add_y: np.ndarray
+def _curbs(cfg: Config) -> tuple[float, float, float]:
+    """(near curb y, far curb y, half the body) for ``_curb_rows``."""
+    return cfg.road.near_curb_y, cfg.road.far_curb_y, cfg.pedestrian.body_size / 2
 
 
-def _growth(p: PredictorConfig, t2: np.ndarray, states: np.ndarray) -> _Growth:
-    along_x = (states == int(State.APPROACH)) | (states == int(State.WALK_AWAY))
-    crossing = states == int(State.CROSS)
+# -- the compiled rows of a mode (bmpc.jit): the same operations, in the same order, as numpy's ------
+
+_APPROACH, _WAIT, _CROSS, _WALK_AWAY = (int(s) for s in (State.APPROACH, State.WAIT, State.CROSS, State.WALK_AWAY))
+
+
+@kernel
+def _box_rows(out: np.ndarray, mean: np.ndarray, var: np.ndarray, k_sigma: float, half: float) -> None:
+    """``rectangles``: out[k] = (x - pad_x, x + pad_x, y - pad_y, y + pad_y), pad = k sqrt(var) + half."""
+    for k in range(len(mean)):
+        px = k_sigma * np.sqrt(var[k, 0]) + half
+        py = k_sigma * np.sqrt(var[k, 1]) + half
+        out[k, 0], out[k, 1] = mean[k, 0] - px, mean[k, 0] + px
+        out[k, 2], out[k, 3] = mean[k, 1] - py, mean[k, 1] + py
+
+
+@kernel
+def _curb_rows(out: np.ndarray, mean: np.ndarray, states: np.ndarray, near: float, far: float, half: float) -> None:
+    """``curb_bounded`` in place: in rows not crossing, the road-side edge of a mean on a sidewalk stops at its curb."""
+    for k in range(len(mean)):
+        if states[k] == _CROSS:
+            continue
+        y = mean[k, 1]
+        if y <= near:
+            out[k, 3] = min(out[k, 3], max(near + half, y + half))
+        if y >= far:
+            out[k, 2] = max(out[k, 2], min(far - half, y - half))
+
+
+@kernel
+def _mode_box(mean, states, g, t2, P, velocity_growth, k_sigma, near, far, half, drift):
+    """A mode's variances (N, 2) and rectangles (N, 4) (``Predictor._mode_box``): P_pos + t_k^2
+    sigma_v^2 per axis from its growth ``g`` (``_growth``), with ``velocity_growth`` sigma_v^2 plus the
+    filter's velocity variance along the motion; then ``rectangles``, and with ``drift`` ``curb_bounded``."""
+    n = len(mean)
+    var = np.empty((n, 2))
+    for k in range(n):
+        if velocity_growth:  # np.sqrt(sx^2 + (P_vv or 0)), then squared: numpy's order
+            sx = np.sqrt(g[0, k] ** 2 + (P[2, 2] if g[4, k] != 0.0 else 0.0))
+            sy = np.sqrt(g[1, k] ** 2 + (P[3, 3] if g[5, k] != 0.0 else 0.0))
+            var[k, 0] = P[0, 0] + t2[k] * sx**2
+            var[k, 1] = P[1, 1] + t2[k] * sy**2
+        else:
+            var[k, 0] = P[0, 0] + g[2, k]
+            var[k, 1] = P[1, 1] + g[3, k]
+    rects = np.empty((n, 4))
+    _box_rows(rects, mean, var, k_sigma, half)
+    if drift:
+        _curb_rows(rects, mean, states, near, far, half)
+    return var, rects
+
+
+@kernel
+def _cross_rows(out: np.ndarray, states: np.ndarray, x0: float, y0: float, speed: float, ts: np.ndarray, far: float) -> None:
+    """A crossing from (x0, y0): +y at ``speed`` (the walking speed; with ``road_watch`` at least the
+    speed seen across the road) to the far sidewalk ``far``, then +x; fills ``out`` and ``states``."""
+    t_turn = max(far - y0, 0.0) / speed
+    for k in range(len(ts)):
+        if ts[k] <= t_turn:
+            out[k, 0], out[k, 1] = x0 + 0.0, y0 + speed * ts[k]
+            states[k] = _CROSS
+        else:
+            out[k, 0], out[k, 1] = x0 + speed * (ts[k] - t_turn), max(far, y0)
+            states[k] = _WALK_AWAY
+
+
+@kernel
+def _keep_path(state: int, x0: float, y0: float, speed: float, cross_speed: float, ts: np.ndarray, road: np.ndarray):
+    """``Predictor._keep``; ``road``: (where an approach stops, the far curb's y, the far sidewalk's y)."""
+    n = len(ts)
+    mean = np.empty((n, 2))
+    states = np.full(n, state, dtype=np.int64)
+    wait_x, far_curb, far_sidewalk = road[0], road[1], road[2]
+    if state == _APPROACH:
+        for k in range(n):
+            x = x0 + speed * ts[k]
+            if x0 < wait_x:
+                if x >= wait_x:
+                    states[k] = _WAIT
+                x = min(x, wait_x)
+            mean[k, 0], mean[k, 1] = x, y0
+    elif state == _WAIT:
+        for k in range(n):
+            mean[k, 0], mean[k, 1] = x0, y0
+    elif state == _CROSS or far_curb < y0 < far_sidewalk:
+        _cross_rows(mean, states, x0, y0, cross_speed, ts, far_sidewalk)
+    else:
+        for k in range(n):
+            mean[k, 0], mean[k, 1] = x0 + speed * ts[k], y0
+    return mean, states
+
+
+def _growth(p: PredictorConfig, t2: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """What a mode's covariance growth takes from its states alone (``_mode_box``), (6, N): the
+    velocity uncertainty along x and along y [m/s], t_k^2 times their squares, walking along the
+    sidewalk (approach, walk away: 1.0, else 0.0) and crossing (1.0, else 0.0)."""
+    along_x = (states == _APPROACH) | (states == _WALK_AWAY)
+    crossing = states == _CROSS
     if p.rectangle_growth == "isotropic":  # as a plain CV filter: the walking speed's uncertainty both ways
         sx = sy = np.where(along_x | crossing, p.speed_sd_along, p.speed_sd_wait)
     else:
@@ -209,12 +290,12 @@ def _growth(p: PredictorConfig, t2: np.ndarray, states: np.ndarray) -> _Growth:
         across = p.drift_sd if p.rectangle_growth == "drift" else p.speed_sd_cross
         sx = np.where(along_x, p.speed_sd_along, np.where(crossing, p.speed_sd_cross, p.speed_sd_wait))
         sy = np.where(crossing, p.speed_sd_along, np.where(along_x, across, p.speed_sd_wait))
-    return _Growth(along_x, crossing, sx, sy, t2 * sx**2, t2 * sy**2)
+    return np.stack([sx, sy, t2 * sx**2, t2 * sy**2, along_x.astype(float), crossing.astype(float)])
 
 
 @functools.lru_cache(maxsize=16)
-def _growth_table(p: PredictorConfig, n: int, dt: float) -> dict[bytes, _Growth]:
-    """The ``_Growth`` of every states pattern seen so far, shared by every predictor of one
+def _growth_table(p: PredictorConfig, n: int, dt: float) -> dict[bytes, np.ndarray]:
+    """The ``_growth`` of every states pattern seen so far, shared by every predictor of one
     configuration (filled as patterns appear; a pattern is a few hundred bytes, and there are few)."""
     return {}
 
@@ -296,6 +377,9 @@ class Predictor:
         self._steps = self._tracker.steps
         self._t2 = self._steps**2
         self._growths = _growth_table(cfg.predictor, cfg.horizon_steps, cfg.dt)
+        p = cfg.predictor
+        self._box_args = (p.velocity_growth, p.k_sigma, *_curbs(cfg), p.rectangle_growth == "drift")  # _mode_box's settings
+        self._road = np.array([WAIT_X_PREDICTED, cfg.road.far_curb_y, cfg.road.far_sidewalk_y])  # _keep_path's
         self.state = State.APPROACH
         self._wait_start: float | None = None
         self._walk_speed = cfg.predictor.default_speed
@@ -398,25 +482,10 @@ class Predictor:
 
     # -- propagation --------------------------------------------------------------------------
     def _keep(self, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean positions (N, 2) and states (N,) if no gap is accepted within the horizon."""
-        s, ts = self._walk_speed, self._steps
-        n = len(ts)
-        mean = np.empty((n, 2))
-        states = np.full(n, int(self.state))
-        if self.state == State.APPROACH:
-            x = pos[0] + s * ts
-            if pos[0] < WAIT_X_PREDICTED:
-                stop = x >= WAIT_X_PREDICTED
-                x = np.minimum(x, WAIT_X_PREDICTED)
-                states[stop] = int(State.WAIT)
-            mean[:, 0], mean[:, 1] = x, pos[1]
-        elif self.state == State.WAIT:
-            mean[:] = pos
-        elif self.state == State.CROSS or self.cfg.road.far_curb_y < pos[1] < self.cfg.road.far_sidewalk_y:
-            mean[:] = self._cross_path(pos, ts, states)
-        else:
-            mean[:, 0], mean[:, 1] = pos[0] + s * ts, pos[1]
-        return mean, states
+        """Mean positions (N, 2) and states (N,) if no gap is accepted within the horizon: approaching
+        to ``WAIT_X_PREDICTED`` and waiting there, waiting, crossing (or between the far curb and the
+        far sidewalk) on ``_cross_rows``, walking on (``_keep_path``, compiled)."""
+        return _keep_path(int(self.state), float(pos[0]), float(pos[1]), self._walk_speed, self._cross_speed, self._steps, self._road)
 
     def _mode_cov(self, states: np.ndarray) -> np.ndarray:
         """(N, 2, 2): P_pos + t_k^2 Sigma_v for the direction of motion of the state at row k."""
@@ -424,35 +493,17 @@ class Predictor:
 
     def _mode_var(self, states: np.ndarray) -> np.ndarray:
         """(N, 2): the diagonal of ``_mode_cov`` (what the rectangles take), without the rest."""
+        return self._mode_box(np.zeros((len(states), 2)), states)[0]
+
+    def _mode_box(self, mean: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A mode's variances (N, 2) and rectangles (N, 4) (``_mode_box``, compiled)."""
         key = states.tobytes()
         g = self._growths.get(key)
         if g is None:
             if len(self._growths) >= 4096:  # a bound, never reached by the automaton's patterns
                 self._growths.clear()
             g = self._growths[key] = _growth(self.cfg.predictor, self._t2, states)
-        P = self._tracker.P
-        var = np.empty((len(states), 2))
-        if self.cfg.predictor.velocity_growth:  # along the direction of motion, also as uncertain as the filter's velocity
-            sx = np.sqrt(g.sx**2 + np.where(g.along_x, P[2, 2], 0.0))
-            sy = np.sqrt(g.sy**2 + np.where(g.crossing, P[3, 3], 0.0))
-            np.add(P[0, 0], self._t2 * sx**2, out=var[:, 0])
-            np.add(P[1, 1], self._t2 * sy**2, out=var[:, 1])
-        else:
-            np.add(P[0, 0], g.add_x, out=var[:, 0])
-            np.add(P[1, 1], g.add_y, out=var[:, 1])
-        return var
-
-    def _cross_path(self, start: np.ndarray, ts: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """Walk +y at the crossing speed (the walking speed; with ``road_watch`` at least the speed
-        seen across the road) to the far sidewalk, then +x; fills ``states``."""
-        s, far = self._cross_speed, self.cfg.road.far_sidewalk_y
-        out = np.empty((len(ts), 2))
-        t_turn = max(far - start[1], 0.0) / s
-        crossing = ts <= t_turn
-        out[:, 0] = start[0] + np.where(crossing, 0.0, s * (ts - t_turn))
-        out[:, 1] = np.where(crossing, start[1] + s * ts, max(far, start[1]))
-        states[:] = np.where(crossing, int(State.CROSS), int(State.WALK_AWAY))
-        return out
+        return _mode_box(mean, states, g, self._t2, self._tracker.P, *self._box_args)
 
     def _propagate(self, pos, vel, wait: float, p_now: float, av_x, av_v) -> tuple[Mode, ...]:
         cfg = self.cfg
@@ -499,12 +550,10 @@ class Predictor:
                 branches += [(f"cross-gap-{i}", k + 1, float(p)) for i, (k, p) in enumerate(zip(starts, ps, strict=True))]
         modes, remaining = [], 1.0
         cov_xy = float(self._tracker.P[0, 1])
+        far = cfg.road.far_sidewalk_y
 
         def mode(name: str, prob: float, mean: np.ndarray, states: np.ndarray) -> Mode:
-            var = self._mode_var(states)
-            rects = rectangles(cfg, mean, var)
-            if cfg.predictor.rectangle_growth == "drift":  # on the sidewalk the drift toward the road stops at the curb
-                rects = curb_bounded(cfg, rects, mean, states)
+            var, rects = self._mode_box(mean, states)  # with rectangle_growth = "drift" the drift toward the road stops at the curb
             return Mode(name, prob, states, mean, var, cov_xy, rects)
 
         for name, k0, p in branches:
@@ -512,9 +561,7 @@ class Predictor:
             remaining *= 1.0 - p
             mean, states = keep_mean.copy(), keep_states.copy()
             start = pos if k0 == 0 else keep_mean[k0 - 1]
-            tail_states = states[k0:]
-            mean[k0:] = self._cross_path(start, self._steps[: n - k0], tail_states)
-            states[k0:] = tail_states
+            _cross_rows(mean[k0:], states[k0:], float(start[0]), float(start[1]), self._cross_speed, self._steps[: n - k0], far)
             modes.append(mode(name, prob, mean, states))
         modes.insert(0, mode("keep", remaining, keep_mean, keep_states))
         return tuple(modes)
