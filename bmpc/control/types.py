@@ -108,7 +108,7 @@ def check_pedestrians(pedestrians: Sequence[Sequence[float]]) -> Checked:
     peds = []
     for i, p in enumerate(pedestrians):
         arr = np.asarray(p, dtype=float)
-        if arr.shape not in ((4,), (5,)) or not np.isfinite(arr).all():
+        if arr.shape not in ((4,), (5,)) or not all(map(math.isfinite, arr.tolist())):  # on 5 floats, cheaper than np.isfinite
             raise ValueError(f"pedestrian {i} must be 4 or 5 finite numbers (x, y, vx, vy[, crossing sign]), got {p!r}")
         peds.append(arr)
     return Checked.of(peds)
@@ -131,12 +131,7 @@ def check_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]
         stack = np.asarray(obstacles, dtype=float) if len(obstacles) else np.zeros((0, n, 4))
     except ValueError:  # ragged: the loop names the odd one
         stack = None
-    if (
-        stack is not None
-        and stack.shape[1:] == (n, 4)
-        and np.isfinite(stack).all()
-        and not (stack[:, :, 0::2] > stack[:, :, 1::2]).any()  # x_min > x_max or y_min > y_max
-    ):
+    if stack is not None and stack.shape[1:] == (n, 4) and _rectangles_valid(stack):
         return list(stack)
     obs = []
     for i, o in enumerate(obstacles):
@@ -149,6 +144,17 @@ def check_obstacles(n: int, obstacles: Sequence[np.ndarray]) -> list[np.ndarray]
             raise ValueError(f"obstacle {i} has an inverted rectangle (x_min > x_max or y_min > y_max)")
         obs.append(arr)
     return obs
+
+
+@kernel
+def _rectangles_valid(stack: np.ndarray) -> bool:
+    """Every value of the (k, n, 4) rectangles finite, none inverted (x_min > x_max or y_min > y_max)."""
+    for i in range(stack.shape[0]):
+        for k in range(stack.shape[1]):
+            x0, x1, y0, y1 = stack[i, k, 0], stack[i, k, 1], stack[i, k, 2], stack[i, k, 3]
+            if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(y0) and np.isfinite(y1)) or x0 > x1 or y0 > y1:
+                return False
+    return True
 
 
 def no_reverse(v: float, accel: float, dt: float) -> float:

@@ -351,6 +351,8 @@ class Prediction:
         if rule.mode_rule == "threshold":
             kept = tuple(m for m in self.modes if m.probability >= rule.mode_threshold)
             return kept or (max(self.modes, key=lambda m: m.probability),)
+        if len(self.modes) == 1:  # the one mode is kept (most steps)
+            return self.modes
         order = sorted(range(len(self.modes)), key=lambda i: -self.modes[i].probability)  # stable: ties in mode order
         chosen, left_out = set(), 1.0
         for i in order:

@@ -385,7 +385,8 @@ def _log_pedestrian(w: Walker, t: float, retained: tuple) -> None:
     est["gap_p"].append(pred.gap_p)
     rows = [m.rects[PREDICTION_STRIDE - 1 :: PREDICTION_STRIDE] for m in retained]
     track.boxes.append(np.concatenate(rows) if rows else np.zeros((0, 4)))
-    track.box_cross.append(np.repeat(np.array([m.name != "keep" for m in retained], bool), [len(r) for r in rows]))
+    per_mode = len(rows[0]) if rows else 0  # every mode logs the same rows of its horizon
+    track.box_cross.append(np.repeat(np.array([m.name != "keep" for m in retained], bool), per_mode))
 
 
 def _log_av(track: AVTrack, t: float, ego: EgoState, plan: Plan, dt: float) -> None:
