@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 import numba
+import numpy as np
 
 F = TypeVar("F", bound=Callable)
 
@@ -24,3 +25,12 @@ F = TypeVar("F", bound=Callable)
 def kernel(fn: F) -> F:
     """``fn`` compiled by numba (nopython mode, cached on disk, numpy's error model)."""
     return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[return-value]
+
+
+@kernel
+def all_finite(a: np.ndarray) -> bool:
+    """Is every value of the float array ``a`` finite (``np.isfinite(a).all()`` in one pass)?"""
+    for v in a.flat:  # noqa: SIM110 - a loop numba compiles
+        if not np.isfinite(v):
+            return False
+    return True

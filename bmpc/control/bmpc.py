@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from bmpc.config import Config, config_hash
-from bmpc.control.collision import Window, merge, reachable, side_bounds, windows, with_clearance, yield_only
+from bmpc.control.collision import Window, merge, reachable, side_bounds, unbounded, windows, with_clearance, yield_only
 from bmpc.control.qp import VARIANTS, ClarabelQP, DaqpQP, QPData, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, check_obstacles, no_reverse, rollout, validate
 
@@ -107,7 +107,7 @@ class BMPC:
     def lead_bounds(self, leader: np.ndarray | None) -> np.ndarray:
         cfg = self.config
         if leader is None:
-            return np.full(cfg.horizon_steps, -cfg.mpc.inactive_bound)
+            return unbounded(cfg.horizon_steps, cfg.mpc.inactive_bound)[0]  # read-only
         return leader + cfg.vehicle.length + cfg.vehicle.standstill_gap
 
     def qp_input(self, ego: EgoState, lo: np.ndarray, hi: np.ndarray, lead: np.ndarray, hard: bool) -> QPInput:

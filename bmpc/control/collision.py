@@ -44,6 +44,7 @@ mode has no such limit).
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -51,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bmpc.config import Config
+from bmpc.jit import kernel
 
 
 @dataclass(frozen=True)
@@ -72,22 +74,47 @@ class Window:
         return max(int(r[-1]) for _, r in self.parts)
 
 
-def active_rows(cfg: Config, rect: np.ndarray) -> np.ndarray:
+def _lane_band(cfg: Config) -> tuple[float, float]:
+    """The y-range a rectangle must reach into to be active: the lane's centre -+ half the AV's
+    width with its uncertainty."""
     veh, y = cfg.vehicle, cfg.road.lane_center_y
     half = veh.width / 2 + veh.dy_uncertainty
-    return (rect[:, 3] >= y - half) & (rect[:, 2] <= y + half)
+    return y - half, y + half
+
+
+def active_rows(cfg: Config, rect: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows where the rectangle reaches into the AV's lane band (``_active_runs``)."""
+    out = np.zeros(len(rect), dtype=bool)
+    for start, stop in _active_runs(np.asarray(rect, dtype=float), *_lane_band(cfg)).tolist():
+        out[start:stop] = True
+    return out
 
 
 def windows(cfg: Config, obstacles: list[np.ndarray]) -> list[Window]:
+    """One window per run of consecutive active rows (``active_rows``) of each obstacle."""
+    band = _lane_band(cfg)
     out = []
     for i, rect in enumerate(obstacles):
-        act = active_rows(cfg, rect)
-        if not act.any():
-            continue
-        edges = np.diff(np.r_[0, act.astype(int), 0])
-        for start, stop in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True):
-            out.append(Window(((i, np.arange(start, stop)),)))
+        out += [Window(((i, np.arange(start, stop)),)) for start, stop in _active_runs(np.asarray(rect, dtype=float), *band).tolist()]
     return out
+
+
+@kernel
+def _active_runs(rect: np.ndarray, y_lo: float, y_hi: float) -> np.ndarray:
+    """(runs, 2): [start, stop) of each run of rows with rect[:, 3] >= y_lo and rect[:, 2] <= y_hi."""
+    out = np.empty((len(rect), 2), dtype=np.int64)
+    runs, start = 0, -1
+    for k in range(len(rect)):
+        if rect[k, 3] >= y_lo and rect[k, 2] <= y_hi:
+            if start < 0:
+                start = k
+        elif start >= 0:
+            out[runs, 0], out[runs, 1] = start, k
+            runs, start = runs + 1, -1
+    if start >= 0:
+        out[runs, 0], out[runs, 1] = start, len(rect)
+        runs += 1
+    return out[:runs]
 
 
 def yield_only(cfg: Config, obstacles: list[np.ndarray], win: Window, protected: Sequence[bool], x0: float) -> bool:
@@ -190,7 +217,7 @@ def side_bounds(
     on the passes of ``on_course`` obstacles; None: every obstacle)."""
     n = cfg.horizon_steps
     reach = cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty
-    lo, hi = np.full(n, -big), np.full(n, big)
+    lo, hi = (u.copy() for u in unbounded(n, big))
     for w, side in zip(wins, sides, strict=True):
         for i, rows in w.parts:
             rect = obstacles[i]
@@ -203,14 +230,34 @@ def side_bounds(
     return lo, hi
 
 
+@functools.lru_cache(maxsize=8)
+def unbounded(n: int, big: float) -> tuple[np.ndarray, np.ndarray]:
+    """(-big, +big) bounds of every row, read-only (``side_bounds`` starts from copies; no leader's
+    bounds are the first)."""
+    out = np.full(n, -big), np.full(n, big)
+    for u in out:
+        u.setflags(write=False)
+    return out
+
+
 def reachable(cfg: Config, x0: float, v0: float, hard: bool) -> tuple[np.ndarray, np.ndarray]:
     """Bounds on x_{k+1} that any plan within the acceleration and speed limits respects (jerk
     ignored, so the true reachable set is smaller): (furthest travelled = lowest x, least = highest x)."""
-    veh, n, dt = cfg.vehicle, cfg.horizon_steps, cfg.dt
+    veh = cfg.vehicle
     a_min, a_max, _, _ = veh.limits(hard)
-    steps = np.arange(n)
-    out = []
-    for a in (a_max, a_min):  # constant acceleration until a speed bound, then that bound
-        v = np.clip(v0 + dt * a * steps, veh.v_min, veh.v_max)
-        out.append(x0 - dt * np.cumsum(v))
-    return out[0], out[1]
+    n, dt = cfg.horizon_steps, cfg.dt
+    return _reach(float(x0), float(v0), dt * a_max, veh.v_min, veh.v_max, dt, n), _reach(
+        float(x0), float(v0), dt * a_min, veh.v_min, veh.v_max, dt, n
+    )
+
+
+@kernel
+def _reach(x0: float, v0: float, dv: float, v_min: float, v_max: float, dt: float, n: int) -> np.ndarray:
+    """x0 - dt cumsum(clip(v0 + dv k, v_min, v_max)), k = 0..n-1: constant acceleration (dv = dt a)
+    until a speed bound, then that bound (numpy's operations in numpy's order)."""
+    out = np.empty(n)
+    total = 0.0
+    for k in range(n):
+        total += min(max(v0 + dv * k, v_min), v_max)
+        out[k] = x0 - dt * total
+    return out

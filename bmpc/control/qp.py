@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from bmpc.config import Config
+from bmpc.jit import all_finite
 
 try:  # the routine scipy's CSR-times-vector product calls, without its dispatch (about 8 us a call)
     from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
@@ -132,7 +133,7 @@ class CompiledQP:
         data = self.data
         ix, iv, ia = data.ix
         cost = float(obj) + data.d0 + float(data.D @ theta) + objective_constant(data.weights, n, cfg.vehicle.v_ref, qp)
-        if not (np.isfinite(z).all() and math.isfinite(cost)):
+        if not (all_finite(z) and math.isfinite(cost)):
             return infeasible(cfg, status, iters, f"{type(self).__name__} returned NaN or inf ({status})")
         return QPResult(True, z[ix : ix + n + 1], z[iv : iv + n + 1], z[ia : ia + n], cost, iters, status)  # views of the solver's own z
 

@@ -10,7 +10,7 @@ from typing import Protocol
 import numpy as np
 
 from bmpc.config import Config
-from bmpc.jit import kernel
+from bmpc.jit import all_finite, kernel
 
 STATUSES = ("optimal", "optimal-hard", "fallback", "rule")
 
@@ -82,7 +82,7 @@ def validate(
         lead = np.asarray(leader, dtype=float)
         if lead.shape != (n,):
             raise ValueError(f"leader must have shape ({n},) (predicted centre x per step), got {lead.shape}")
-        if not np.isfinite(lead).all():
+        if not all_finite(lead):
             raise ValueError("leader has NaN or infinite values")
     return ego, obs, lead, list(check_pedestrians(pedestrians))
 
