@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from bmpc.config import Config
-from bmpc.jit import all_finite
+from bmpc.jit import all_finite, kernel
 
 try:  # the routine scipy's CSR-times-vector product calls, without its dispatch (about 8 us a call)
     from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
@@ -186,7 +186,8 @@ class DaqpQP(CompiledQP):
     the QP in y (one coordinate per control input) has the dense, positive definite Hessian N'PN
     and the inequality rows G N y <= h(theta) - G z_p(theta). All matrices are constant. Each solve
     first takes the unconstrained optimum y = -H^{-1} f(theta) (``free``: H from its Cholesky factor;
-    y, its rows' residuals and its z are affine in theta, so one sparse product gives them): when it
+    y, its rows' residuals and its z are affine in theta, so one sparse product gives them, compiled
+    with the residuals first, ``_unconstrained``): when it
     meets every row it is the QP's optimum, the point DAQP's first iteration (an empty working set)
     would stop at, and DAQP is not called (most QPs of a simulation: nothing binds). Otherwise DAQP's
     workspace (allocated once) is updated and solved from an empty working set.
@@ -238,6 +239,8 @@ class DaqpQP(CompiledQP):
         )
         n_rows, nz = self._GN.shape[0], len(zp0)
         self._free_parts = (slice(0, n_rows), slice(n_rows, n_rows + nz), slice(n_rows + nz, n_rows + 2 * nz))
+        free_t, free_0 = self.free
+        self._free_args = (free_t.indptr, free_t.indices, free_t.data, free_0, n_rows, self._Psp.indptr, self._Psp.indices, self._Psp.data)
         self._solver = daqp.Model()
         settings = self._solver.settings
         settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
@@ -247,12 +250,10 @@ class DaqpQP(CompiledQP):
     def solve(self, qp: QPInput) -> QPResult:
         theta = self.theta(qp)
         if self.free is not None:
-            free_t, free_0 = self.free
-            mapped = csr_times(free_t, theta)
-            mapped += free_0
-            residual, z, q = (mapped[sl] for sl in self._free_parts)
-            if residual.max() <= 0.0:  # every row met (NaN is not): one iteration of the active-set method
-                return self.result(qp, theta, z, 0.5 * z @ csr_times(self._Psp, z) + q @ z, 1, "Solved")
+            met, mapped, pz = _unconstrained(theta, *self._free_args)
+            if met:  # every row met (NaN is not): one iteration of the active-set method
+                z, q = mapped[self._free_parts[1]], mapped[self._free_parts[2]]
+                return self.result(qp, theta, z, 0.5 * z @ pz + q @ z, 1, "Solved")
         mapped = csr_times(self._M, theta)
         f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)  # this solve's own buffer: the sums below go in place
         f = np.add(f_t, self._f0, out=f_t)
@@ -289,6 +290,39 @@ class DaqpQP(CompiledQP):
         z += self._N @ y
         obj = 0.5 * z @ csr_times(self._Psp, z) + np.add(q_t, self.data.q0, out=q_t) @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
+
+
+@kernel
+def _csr_rows(out: np.ndarray, first: int, last: int, indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray) -> None:
+    """out[i] = row i of a CSR matrix times x, i = first..last-1: scipy's sums (``csr_times``: each
+    row's nonzeros added in order into a zero)."""
+    for i in range(first, last):
+        s = 0.0
+        for jj in range(indptr[i], indptr[i + 1]):
+            s += data[jj] * x[indices[jj]]
+        out[i] = s
+
+
+@kernel
+def _unconstrained(theta, indptr, indices, data, const, n_rows, p_indptr, p_indices, p_data):
+    """The free path of ``DaqpQP.solve``: the free map times theta plus its constant, its first
+    ``n_rows`` rows (the residuals) first; if every one is <= 0, the rest (z, then q) and P z. Returns
+    (every row met, the mapped vector, P z); when a row is not met the rest is left unset."""
+    m = len(const)
+    mapped = np.empty(m)
+    _csr_rows(mapped, 0, n_rows, indptr, indices, data, theta)
+    for i in range(n_rows):
+        mapped[i] += const[i]
+        if not mapped[i] <= 0.0:
+            return False, mapped, mapped[:0]
+    _csr_rows(mapped, n_rows, m, indptr, indices, data, theta)
+    for i in range(n_rows, m):
+        mapped[i] += const[i]
+    nz = (m - n_rows) // 2
+    z = mapped[n_rows : n_rows + nz]
+    pz = np.empty(nz)
+    _csr_rows(pz, 0, nz, p_indptr, p_indices, p_data, z)
+    return True, mapped, pz
 
 
 def infeasible(cfg: Config, status: str, iterations: int, fault: str = "") -> QPResult:
