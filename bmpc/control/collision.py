@@ -214,10 +214,12 @@ def side_bounds(
     on_course: Sequence[bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds on x_{k+1}, k = 0..N-1, for one side per window (``mpc.pass_margin_s``
-    on the passes of ``on_course`` obstacles; None: every obstacle)."""
-    n = cfg.horizon_steps
+    on the passes of ``on_course`` obstacles; None: every obstacle). With no window, the read-only
+    ``unbounded`` arrays."""
+    if not wins:
+        return unbounded(cfg.horizon_steps, big)  # read-only
     reach = cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty
-    lo, hi = (u.copy() for u in unbounded(n, big))
+    lo, hi = (u.copy() for u in unbounded(cfg.horizon_steps, big))
     for w, side in zip(wins, sides, strict=True):
         for i, rows in w.parts:
             rect = obstacles[i]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import clarabel
 import numpy as np
@@ -54,8 +55,9 @@ def qp_variant(qp: QPInput, big: float) -> tuple[bool, bool]:
     return bool(qp.lo.max() > -big or qp.hi.min() < big), bool(qp.lead.max() > -big)  # the bounds are finite (validated)
 
 
-@dataclass(frozen=True)
-class QPResult:
+class QPResult(NamedTuple):
+    """One QP's answer (a named tuple: made at every solve, it costs a fraction of a frozen dataclass)."""
+
     feasible: bool
     x: np.ndarray
     v: np.ndarray

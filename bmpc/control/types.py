@@ -69,13 +69,15 @@ def validate(
 ) -> tuple[EgoState, list[np.ndarray], np.ndarray | None, list[np.ndarray]]:
     """Check a caller's input; raise ValueError with a clear message. Returns normalized copies."""
     n = cfg.horizon_steps
-    for name in ("x", "v", "a"):
-        value = getattr(ego, name)
-        if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value):
-            raise ValueError(f"ego.{name} must be a finite number, got {value!r}")
-    if ego.v < -1e-6:
-        raise ValueError(f"ego.v must be >= 0 (speed along the direction of travel), got {ego.v}")
-    ego = EgoState(float(ego.x), max(float(ego.v), 0.0), float(ego.a))
+    x, v, a = ego.x, ego.v, ego.a
+    if not (type(x) is type(v) is type(a) is float and math.isfinite(x) and math.isfinite(a) and v >= 0.0 and v < math.inf):
+        for name in ("x", "v", "a"):
+            value = getattr(ego, name)
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value):
+                raise ValueError(f"ego.{name} must be a finite number, got {value!r}")
+        if ego.v < -1e-6:
+            raise ValueError(f"ego.v must be >= 0 (speed along the direction of travel), got {ego.v}")
+        ego = EgoState(float(ego.x), max(float(ego.v), 0.0), float(ego.a))  # floats (v >= 0), as the first test passes them on
     obs = check_obstacles(n, obstacles)
     lead = None
     if leader is not None:
