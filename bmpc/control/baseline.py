@@ -29,18 +29,20 @@ class BaselineFSM:
     def __init__(self, config: Config | None = None) -> None:
         self.config = config if config is not None else Config()
         self.state = "maintain"
-        self._frames = {side: Frame.of(self.config, side) for side in ("near", "far")}
+        # per side: the frame and the far edge of the AV lane in it (what a crossing has cleared)
+        self._frames = {side: (f, f.lane_y(self.config)[1]) for side in ("near", "far") for f in (Frame.of(self.config, side),)}
 
     def in_crosswalk(self, ego: EgoState, ped: np.ndarray) -> bool:
         """InCW for one pedestrian estimate (x, y, vx, vy[, crossing sign])."""
         cfg = self.config
         road, half_body = cfg.road, cfg.pedestrian.body_size / 2
-        x, y, _, vy = ped[:4]
-        frame = self._frames["far" if len(ped) > 4 and ped[4] < 0 else "near"]
+        est = np.asarray(ped, dtype=float).tolist()  # floats: cheaper than numpy's scalars, the same arithmetic
+        x, y, _, vy = est[:4]
+        frame, lane_far = self._frames["far" if len(est) > 4 and est[4] < 0 else "near"]
         y, vy = frame.y(y), frame.vy(vy)  # as if from the near sidewalk
         ahead = x + half_body < ego.x - cfg.vehicle.length / 2  # not yet reached by the AV's front
         walking = vy > cfg.baseline.cross_vy or y > road.near_curb_y
-        cleared = y - half_body > frame.lane_y(cfg)[1]
+        cleared = y - half_body > lane_far
         return bool(ahead and walking and not cleared)
 
     def plan(
@@ -75,5 +77,7 @@ class BaselineFSM:
         _, _, lo, hi = veh.limits(self.state == "hard-stop")
         target = min(max(target, veh.a_min_hard), veh.a_max_comf)
         accel = float(min(max(target, ego.a + lo * dt), ego.a + hi * dt))  # np.clip's order, on floats
-        x, v, a = rollout(cfg, ego, np.full(cfg.horizon_steps, accel))
+        accels = np.empty(cfg.horizon_steps)
+        accels.fill(accel)
+        x, v, a = rollout(cfg, ego, accels)
         return Plan(float(a[0]), x, v, a, float("nan"), ("none",) * len(obs), "rule", self.state, "", time.perf_counter() - t0, 0, 0)
