@@ -38,6 +38,7 @@ from bmpc.config import Config, config_hash
 from bmpc.control.collision import Window, merge, reachable, side_bounds, unbounded, windows, with_clearance, yield_only
 from bmpc.control.qp import VARIANTS, ClarabelQP, DaqpQP, QPData, QPInput, QPResult, qp_variant
 from bmpc.control.types import EgoState, Plan, check_obstacles, no_reverse, rollout, validate
+from bmpc.jit import kernel
 
 if TYPE_CHECKING:
     from bmpc.control.model import Model
@@ -221,7 +222,7 @@ class BMPC:
         out = []
         for sides in itertools.product(*choices):
             lo, hi = side_bounds(cfg, obs, wins, sides, big, row)
-            if (lo > hi).any() or (hi < far).any() or (lo > near).any():
+            if _out_of_reach(lo, hi, far, near):
                 continue  # provably infeasible: no plan within the limits reaches these bounds
             out.append((sides, self.qp_input(ego, lo, hi, lead_lo, hard)))
         return out
@@ -269,3 +270,12 @@ class BMPC:
             windows=counts[0],
             combinations=counts[1],
         )
+
+
+@kernel
+def _out_of_reach(lo: np.ndarray, hi: np.ndarray, far: np.ndarray, near: np.ndarray) -> bool:
+    """Some row with crossing bounds (lo > hi), or bounds the reachable set [far, near] cannot meet."""
+    for k in range(len(lo)):  # noqa: SIM110 - a loop numba compiles
+        if lo[k] > hi[k] or hi[k] < far[k] or lo[k] > near[k]:
+            return True
+    return False

@@ -52,7 +52,23 @@ VARIANTS = tuple((p, f) for p in (False, True) for f in (False, True))
 
 def qp_variant(qp: QPInput, big: float) -> tuple[bool, bool]:
     """(position bounds set, car-following bounds set): which compiled variant can hold ``qp``."""
-    return bool(qp.lo.max() > -big or qp.hi.min() < big), bool(qp.lead.max() > -big)  # the bounds are finite (validated)
+    return _variant(qp.lo, qp.hi, qp.lead, big)
+
+
+@kernel
+def _variant(lo: np.ndarray, hi: np.ndarray, lead: np.ndarray, big: float) -> tuple[bool, bool]:
+    """``qp_variant``: some lo above -big or hi below big; some lead above -big (finite bounds: validated)."""
+    positions = False
+    for k in range(len(lo)):
+        if lo[k] > -big or hi[k] < big:
+            positions = True
+            break
+    following = False
+    for k in range(len(lead)):
+        if lead[k] > -big:
+            following = True
+            break
+    return positions, following
 
 
 class QPResult(NamedTuple):
