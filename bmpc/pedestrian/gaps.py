@@ -40,9 +40,9 @@ class GapTracker:
         self._approaching: set[int] = set()
 
     def update(self, av_ids: np.ndarray, av_x: np.ndarray, ped_x: float) -> bool:
-        mask = not_passed(self._cfg, av_x, ped_x)
-        now = set(av_ids[mask].tolist())
-        present = set(av_ids.tolist())
-        started = bool((self._approaching - now) & present)
+        half = self._cfg.vehicle.length / 2
+        ids = np.asarray(av_ids).tolist()  # a few AVs: Python's sets and floats, ``not_passed``'s test
+        now = {i for i, x in zip(ids, np.asarray(av_x, dtype=float).tolist(), strict=True) if x + half >= ped_x}
+        started = bool((self._approaching - now) & set(ids))
         self._approaching = now
         return started
