@@ -223,13 +223,21 @@ def side_bounds(
     for w, side in zip(wins, sides, strict=True):
         for i, rows in w.parts:
             rect = obstacles[i]
-            if side == "yield":
-                lo[rows] = np.maximum(lo[rows], rect[rows, 1] + reach)
-            else:
+            if side == "yield":  # behind the rectangle's far end
+                _tighten(lo, rows, rect, 1, reach, False)
+            else:  # ahead of its near end
                 if on_course is None or on_course[i]:
                     rows = pass_rows(cfg, rows)
-                hi[rows] = np.minimum(hi[rows], rect[rows, 0] - reach)
+                _tighten(hi, rows, rect, 0, -reach, True)
     return lo, hi
+
+
+@kernel
+def _tighten(bound: np.ndarray, rows: np.ndarray, rect: np.ndarray, col: int, offset: float, upper: bool) -> None:
+    """bound[k] = min (``upper``) or max of bound[k] and rect[k, col] + offset, for k in ``rows``."""
+    for k in rows:
+        edge = rect[k, col] + offset
+        bound[k] = min(bound[k], edge) if upper else max(bound[k], edge)
 
 
 @functools.lru_cache(maxsize=8)

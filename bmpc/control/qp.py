@@ -241,6 +241,8 @@ class DaqpQP(CompiledQP):
         self._M = sp.csr_array(sp.vstack([self._fT, self._hT, self._zpB, self._Qsp]))
         cuts = np.cumsum([0, self._fT.shape[0], self._hT.shape[0], self._zpB.shape[0], self._Qsp.shape[0]])
         self._parts = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(cuts))
+        # f, h, z_p and q in one compiled product plus their constants (``_affine``)
+        self._M_args = (self._M.indptr, self._M.indices, self._M.data, np.concatenate([self._f0, self._h0, zp0, data.q0]))
         self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
         self._lower = np.full(self._GN.shape[0], -1e30)  # one-sided rows: G N y <= h
         # The unconstrained optimum y = -H^{-1} f(theta) is affine in theta, and so are its rows' residuals
@@ -272,10 +274,8 @@ class DaqpQP(CompiledQP):
             if met:  # every row met (NaN is not): one iteration of the active-set method
                 z, q = mapped[self._free_parts[1]], mapped[self._free_parts[2]]
                 return self.result(qp, theta, z, 0.5 * z @ pz + q @ z, 1, "Solved")
-        mapped = csr_times(self._M, theta)
-        f_t, h_t, zp_t, q_t = (mapped[sl] for sl in self._parts)  # this solve's own buffer: the sums below go in place
-        f = np.add(f_t, self._f0, out=f_t)
-        h = np.add(h_t, self._h0, out=h_t)
+        mapped = _affine(theta, *self._M_args)
+        f, h, zp, q = (mapped[sl] for sl in self._parts)  # this solve's own buffer
         try:
             if not self._ready:  # the workspace set up on a QP that y = 0 meets (DAQP's setup refuses an infeasible one)
                 flag, _ = self._solver.setup(self._H, np.zeros_like(f), self._GN, np.ones_like(h), self._lower)
@@ -304,9 +304,9 @@ class DaqpQP(CompiledQP):
         if worst > 1e-5 and worst > 1e-5 * max(1.0, float(np.abs(h).max())):
             self._ready = False
             return infeasible(self.cfg, "violated", iters, "DAQP returned a point that violates the constraints")
-        z = np.add(zp_t, self._zp0, out=zp_t)
+        z = zp
         z += self._N @ y
-        obj = 0.5 * z @ csr_times(self._Psp, z) + np.add(q_t, self.data.q0, out=q_t) @ z
+        obj = 0.5 * z @ csr_times(self._Psp, z) + q @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
 
 
@@ -319,6 +319,17 @@ def _csr_rows(out: np.ndarray, first: int, last: int, indptr: np.ndarray, indice
         for jj in range(indptr[i], indptr[i + 1]):
             s += data[jj] * x[indices[jj]]
         out[i] = s
+
+
+@kernel
+def _affine(theta, indptr, indices, data, const):
+    """A CSR matrix times theta plus ``const`` (scipy's row sums, then the constant: ``csr_times``
+    and an addition)."""
+    out = np.empty(len(const))
+    _csr_rows(out, 0, len(const), indptr, indices, data, theta)
+    for i in range(len(const)):
+        out[i] += const[i]
+    return out
 
 
 @kernel
