@@ -248,10 +248,20 @@ AV_FIELDS = ("x", "v", "a", "jerk", "status", "state", "sides", "cost", "solve_t
 AV_STATE_FIELD = "controller_state"
 
 
-def _av_values(track: AVTrack) -> dict[str, np.ndarray]:
-    """The ``avs/<id>`` AnyValues of one AV, by their recorded names (``encode`` and ``to_frames``)."""
+AV_TEXT_FIELDS = ("status", "state", "sides")  # the AnyValues of an AV that are strings
+
+
+def _av_values(track: AVTrack, arrow_text: bool = False) -> dict[str, np.ndarray]:
+    """The ``avs/<id>`` AnyValues of one AV, by their recorded names (``encode`` and ``to_frames``).
+    ``arrow_text``: the string columns as Arrow arrays straight from their lists (what ``encode``
+    hands Rerun: the same ``string`` arrays, without a numpy array of them in between)."""
     n = len(track.t)
-    out = {(AV_STATE_FIELD if f == "state" else f): np.asarray(getattr(track, f)) for f in AV_FIELDS}
+
+    def column(f: str):
+        values = getattr(track, f)
+        return pa.array(values, pa.string()) if arrow_text and f in AV_TEXT_FIELDS else np.asarray(values)
+
+    out = {(AV_STATE_FIELD if f == "state" else f): column(f) for f in AV_FIELDS}
     return out | {"spawn_t": np.full(n, track.spawn_t), "arrival_t": np.full(n, np.nan if track.arrival_t is None else track.arrival_t)}
 
 
@@ -474,7 +484,7 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
             plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
             out.append(_chunk(plan_row))
             send(f"{AV_BOX}/{av_id}/plan", steps, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
-        fields = _av_values(track)
+        fields = _av_values(track, arrow_text=True)
         send(f"{AVS}/{av_id}", steps, _any_values(fields))
         series = (fields["v"], fields["a"], fields["solve_time_s"] * 1e3)
         for line_row, values in zip(line_rows, series, strict=True):
@@ -500,8 +510,9 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
 def _any_values(columns: dict[str, np.ndarray]):
     """``rr.AnyValues.columns`` of one value per row, each numpy column handed over as an Arrow
     array: the same column Rerun makes of it, without the Python list of one-element lists it builds
-    from a numpy column first (about a tenth of an episode's encoding)."""
-    return rr.AnyValues.columns(**{k: pa.array(v) if v.ndim == 1 and v.dtype.kind in "biufU" else v for k, v in columns.items()})
+    from a numpy column first (about a tenth of an episode's encoding). Arrow arrays pass through."""
+    numpy = lambda v: isinstance(v, np.ndarray) and v.ndim == 1 and v.dtype.kind in "biufU"  # noqa: E731
+    return rr.AnyValues.columns(**{k: pa.array(v) if numpy(v) else v for k, v in columns.items()})
 
 
 def _box_colors(cfg: Config, ped: PedTrack) -> np.ndarray:
