@@ -13,13 +13,15 @@ values raise :class:`ConfigError`. ``config_hash`` is a stable digest that recor
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 
 class ConfigError(ValueError):
@@ -356,8 +358,35 @@ def to_dict(cfg: Config) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
+T = TypeVar("T")
+
+
+def per_config(fn: Callable[[Config], T]) -> Callable[[Config], T]:
+    """``fn(cfg)`` computed once per configuration object (by identity, not equality: two equal
+    configurations may still print differently, 1 against 1.0); a few dozen kept per process."""
+    cache: dict[int, tuple[Config, T]] = {}
+
+    @functools.wraps(fn)
+    def once(cfg: Config) -> T:
+        hit = cache.get(id(cfg))
+        if hit is not None and hit[0] is cfg:
+            return hit[1]
+        value = fn(cfg)
+        if len(cache) >= 64:
+            cache.clear()
+        cache[id(cfg)] = (cfg, value)  # keeps cfg alive while cached: its id is not reused
+        return value
+
+    return once
+
+
+@per_config
 def config_hash(cfg: Config) -> str:
     """A stable 16-hex-digit digest of the effective configuration."""
+    return _digest(cfg)
+
+
+def _digest(cfg: Config) -> str:
     data = {k: v for k, v in to_dict(cfg).items() if k != "view"}  # presentation only
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]

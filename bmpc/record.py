@@ -57,7 +57,7 @@ import pyarrow.compute as pc
 import rerun as rr
 from rerun.chunk import Chunk, ChunkStore
 
-from bmpc.config import Config, from_dict, to_dict
+from bmpc.config import Config, from_dict, per_config, to_dict
 from bmpc.controllers import CONTROLLERS, REGISTRY
 from bmpc.errors import InputError
 from bmpc.frame import Frame
@@ -426,6 +426,12 @@ def encode(cfg: Config, log: EpisodeLog) -> bytes:
         return path.read_bytes()
 
 
+@per_config
+def _config_json(cfg: Config) -> str:
+    """The configuration as the episode's metadata keeps it (once per configuration)."""
+    return json.dumps(to_dict(cfg), sort_keys=True)
+
+
 def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     meta = log.meta
     out: list[Chunk] = []
@@ -435,7 +441,7 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
 
     values = {k: [v] for k, v in meta.items()}
     values["schema_version"] = [SCHEMA_VERSION]
-    out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[json.dumps(to_dict(cfg), sort_keys=True)])))
+    out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[_config_json(cfg)])))
     out += _chunks_of(_scene(cfg, tuple(Frame.of(cfg, p.info["side"], p.info["direction"]) for p in log.peds.values())))
     occluder = json.loads(meta.get("occluder", "[]"))
     if occluder:  # a scenario's parked vehicle (bmpc scenarios)

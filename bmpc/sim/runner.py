@@ -44,19 +44,22 @@ IN_FLIGHT_PER_WORKER = 4  # episodes submitted ahead per worker: memory stays fl
 
 # -- on the workers ------------------------------------------------------------------------------
 
-_WORKER_STATE: dict[tuple[str, str], tuple] = {}
+_WORKER_STATE: list[tuple[dict, str, tuple]] = []  # the last run's (configuration's dict, model digest, state)
 
 
 def _worker_state(cfg_data: dict, model: dict, compiled: dict | None):
+    """The configuration, gap model and B-MPC of a worker's tasks, built for the first task of a run
+    and kept while the tasks' configuration and model stay the same (not parsed again per task)."""
     from bmpc.control import BMPC
     from bmpc.pedestrian.gap_probability import GapProbability
 
+    digest = str(model[MODEL_DIGEST])
+    if _WORKER_STATE and _WORKER_STATE[0][1] == digest and _WORKER_STATE[0][0] == cfg_data:
+        return _WORKER_STATE[0][2]
     cfg = from_dict(cfg_data)
-    key = (config_hash(cfg), str(model[MODEL_DIGEST]))
-    if key not in _WORKER_STATE:
-        _WORKER_STATE.clear()
-        _WORKER_STATE[key] = (cfg, GapProbability.from_arrays(model), BMPC(cfg, compiled=compiled))
-    return _WORKER_STATE[key]
+    state = (cfg, GapProbability.from_arrays(model), BMPC(cfg, compiled=compiled))
+    _WORKER_STATE[:] = [(cfg_data, digest, state)]
+    return state
 
 
 MODEL_DIGEST = "sha256"  # the model file's, beside its arrays in what the workers get

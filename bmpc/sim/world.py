@@ -304,18 +304,19 @@ class World:
         present = self.present
         av_before, ped_before = before
         pairs = [(av_id, av, w) for av_id, av in self.avs.items() for w in present]
-        if all(lane_clear(cfg, ped_before.get(w.id, w.truth.position)[1], w.truth.position[1]) for w in present):
+        position = {w.id: w.truth.position for w in present}  # after the move
+        if all(lane_clear(cfg, ped_before.get(w.id, position[w.id])[1], position[w.id][1]) for w in present):
             hits = [False] * len(pairs)  # nobody near the lane (most steps)
         else:
-            now = np.array([w.truth.position for _, _, w in pairs]).reshape(-1, 2)
-            then = np.array([ped_before.get(w.id, w.truth.position) for _, _, w in pairs]).reshape(-1, 2)
+            now = np.array([position[w.id] for _, _, w in pairs]).reshape(-1, 2)
+            then = np.array([ped_before.get(w.id, position[w.id]) for _, _, w in pairs]).reshape(-1, 2)
             x0 = np.array([av_before.get(av_id, av.x) for av_id, av, _ in pairs])
             x1 = np.array([av.x for _, av, _ in pairs])
             hits = swept_overlap(cfg, x0, x1, (then[:, 0], then[:, 1]), (now[:, 0], now[:, 1])).tolist()  # every pair at once
         for (av_id, av, w), hit in zip(pairs, hits, strict=True):
-            px, py = w.truth.position
             key = (av_id, w.id)
             if hit and key not in self._in_contact:
+                px, py = position[w.id]
                 text = f"collision at AV speed {av.v:.2f} m/s, x {av.x:.2f}, pedestrian {w.id} ({px:.2f}, {py:.2f})"
                 self._event("collision", t, text, av=av_id, ped=w.id, value=av.v)
             (self._in_contact.add if hit else self._in_contact.discard)(key)
