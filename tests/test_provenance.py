@@ -218,6 +218,21 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
             assert "8787" not in proc.stderr and "already in use" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
 
 
+def test_the_embedded_clusters_workers_do_no_background_profiling():
+    """Without the dashboard nobody reads Dask's statistical profile: its 10 ms sampling of every
+    task (about a seventh of an episode) is off, the monitors slowed; with it, Dask's defaults."""
+    import dask
+
+    from bmpc.sim.runner import dask_client
+
+    def settings():
+        return dask.config.get("distributed.worker.profile.enabled"), dask.config.get("distributed.admin.tick.interval")
+
+    with dask_client(1, None) as client:
+        assert list(client.run(settings).values()) == [(False, "1s")]
+    assert dask.config.get("distributed.worker.profile.enabled") is True  # the client's own configuration is left as it was
+
+
 @pytest.mark.slow
 def test_foreign_and_truncated_recordings(tmp_path, run):
     import rerun as rr

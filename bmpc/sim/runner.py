@@ -255,21 +255,34 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
         cluster.close()
 
 
+# What a worker does beside its tasks, which every episode of a few hundred ms pays for: Dask's
+# statistical profiler samples the task's thread every 10 ms (an episode took 0.16 s with it, 0.14 s
+# without, on one worker), the system monitor samples the process every 500 ms, the event loop's tick
+# runs every 20 ms. Only the dashboard shows what they gather: without it, none or seldom.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.tick.interval": "1s",
+}
+
+
 def _local_cluster(workers: int, dashboard: bool):
+    import dask
     from distributed import LocalCluster
 
-    return LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        scheduler_port=0,
-        dashboard_address="127.0.0.1:0",  # the scheduler's HTTP server binds anyway: keep it local, on a free port
-        scheduler_kwargs={"dashboard": dashboard},
-        worker_dashboard_address=None,
-        death_timeout=DEATH_TIMEOUT,
-        silence_logs=logging.ERROR,
-    )
+    with dask.config.set({} if dashboard else QUIET_CLUSTER):  # the nannies hand their workers this configuration
+        return LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            scheduler_port=0,
+            dashboard_address="127.0.0.1:0",  # the scheduler's HTTP server binds anyway: keep it local, on a free port
+            scheduler_kwargs={"dashboard": dashboard},
+            worker_dashboard_address=None,
+            death_timeout=DEATH_TIMEOUT,
+            silence_logs=logging.ERROR,
+        )
 
 
 SYNCHRONOUS = "synchronous"  # simulate(scheduler=...): in this process, no cluster
