@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import gc
 import hashlib
 import itertools
 import json
@@ -59,6 +60,10 @@ def _worker_state(cfg_data: dict, model: dict, compiled: dict | None):
     cfg = from_dict(cfg_data)
     state = (cfg, GapProbability.from_arrays(model), BMPC(cfg, compiled=compiled))
     _WORKER_STATE[:] = [(cfg_data, digest, state)]
+    # What the worker holds from now on (its imports, Dask's state, this state) lives as long as the
+    # worker: out of the cyclic collector's sight, so that its full collections during the episodes
+    # do not walk it (about 2 % of an episode on a worker).
+    gc.freeze()
     return state
 
 
