@@ -383,10 +383,6 @@ def per_config(fn: Callable[[Config], T]) -> Callable[[Config], T]:
 @per_config
 def config_hash(cfg: Config) -> str:
     """A stable 16-hex-digit digest of the effective configuration."""
-    return _digest(cfg)
-
-
-def _digest(cfg: Config) -> str:
     data = {k: v for k, v in to_dict(cfg).items() if k != "view"}  # presentation only
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]

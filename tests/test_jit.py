@@ -73,13 +73,19 @@ def test_a_modes_rows_are_their_source_run_as_python(velocity_growth):
     for _ in range(60):
         state = int(rng.choice([int(s) for s in State]))
         args = (state, rng.uniform(-6, 2), rng.uniform(-1, 5), rng.uniform(0.5, 2), rng.uniform(0.5, 2.5), t, road)
-        mean, states = predictor._keep_path(*args)
-        for got, want in zip((mean, states), predictor._keep_path.py_func(*args), strict=True):
+        keep = [(np.empty((N, 2)), np.empty(N, dtype=np.int64)) for _ in range(2)]
+        predictor._keep_path(*args, *keep[0])
+        predictor._keep_path.py_func(*args, *keep[1])
+        for got, want in zip(*keep, strict=True):
             assert _same(got, want)
+        mean, states = keep[0]
         g = predictor._growth(CFG.predictor, t**2, states)
         P = np.diag(rng.uniform(0.01, 0.3, 4))
         box = (mean, states, g, t**2, P, velocity_growth, CFG.predictor.k_sigma, 0.0, 3.5, 0.25, bool(rng.integers(2)))
-        for got, want in zip(predictor._mode_box(*box), predictor._mode_box.py_func(*box), strict=True):
+        boxes = [(np.empty((N, 2)), np.empty((N, 4))) for _ in range(2)]
+        predictor._mode_box(*box, *boxes[0])
+        predictor._mode_box.py_func(*box, *boxes[1])
+        for got, want in zip(*boxes, strict=True):
             assert _same(got, want)
 
 
@@ -89,16 +95,18 @@ def test_the_qp_products_are_scipys_sums():
         m = sp.random_array((60, 12), density=0.3, format="csr", rng=rng)
         theta, const = rng.normal(0, 5, 12), rng.normal(0, 1, 60)
         want = qp.csr_times(m, theta) + const
-        assert _same(qp._affine(theta, m.indptr, m.indices, m.data, const), want)
+        got = np.empty(60)
+        qp._affine(theta, m.indptr, m.indices, m.data, const, got)
+        assert _same(got, want)
         p = sp.random_array((20, 20), density=0.3, format="csr", rng=rng)
         free = sp.csr_array(sp.vstack([m[:20], sp.random_array((40, 12), density=0.3, format="csr", rng=rng)]))
         const[:20] = -np.abs(const[:20]) - np.abs(qp.csr_times(free, theta)[:20])  # every row met
-        met, mapped, pz = qp._unconstrained(theta, free.indptr, free.indices, free.data, const, 20, p.indptr, p.indices, p.data)
-        assert met
+        mapped, pz = np.empty(60), np.empty(20)
+        assert qp._unconstrained(theta, free.indptr, free.indices, free.data, const, 20, p.indptr, p.indices, p.data, mapped, pz)
         assert _same(mapped, qp.csr_times(free, theta) + const)
         assert _same(pz, qp.csr_times(p, mapped[20:40]))
         const[int(rng.integers(20))] = 1e6  # a row not met: stops there
-        assert not qp._unconstrained(theta, free.indptr, free.indices, free.data, const, 20, p.indptr, p.indices, p.data)[0]
+        assert not qp._unconstrained(theta, free.indptr, free.indices, free.data, const, 20, p.indptr, p.indices, p.data, mapped, pz)
 
 
 def test_the_checks_and_tests_are_numpys():
@@ -119,3 +127,25 @@ def test_the_checks_and_tests_are_numpys():
         want[rows] = np.minimum(want[rows], rect[rows, 0] - 1.5)
         collision._tighten(bound, rows, rect, 0, -1.5, True)
         assert _same(bound, want)
+
+
+def test_no_python_runs_inside_a_kernel_of_an_episode(cfg, model):
+    """A compiled kernel that boxes an array it made calls back into Python (numba's
+    ``_numba_unpickle``), and an exception a signal handler raises there (SIGTERM, Ctrl-C) comes out
+    as a SystemError. The kernels fill arrays their callers made instead: no call of an episode runs
+    Python inside compiled code."""
+    import cProfile
+    import pstats
+
+    from bmpc.control import BMPC
+    from bmpc.sim.episode import run_episode
+
+    ctrl = BMPC(cfg)
+    for controller in ("bmpc", "baseline"):
+        run_episode(cfg, model, controller, 0, 1, ctrl)  # compiled (or loaded) first
+        profile = cProfile.Profile()
+        profile.enable()
+        run_episode(cfg, model, controller, 0, 1, ctrl)
+        profile.disable()
+        stats = pstats.Stats(profile).stats
+        assert sum(1 for func in stats if "numba" in func[0]) == 0, [func for func in stats if "numba" in func[0]]

@@ -220,7 +220,7 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
 
 def test_the_embedded_clusters_workers_do_no_background_profiling():
     """Without the dashboard nobody reads Dask's statistical profile: its 10 ms sampling of every
-    task (about a seventh of an episode) is off, the monitors slowed; with it, Dask's defaults."""
+    task (about a tenth of an episode on one worker) is off, the tick slowed."""
     import dask
 
     from bmpc.sim.runner import dask_client

@@ -29,8 +29,9 @@ class BaselineFSM:
     def __init__(self, config: Config | None = None) -> None:
         self.config = config if config is not None else Config()
         self.state = "maintain"
+        frames = {side: Frame.of(self.config, side) for side in ("near", "far")}
         # per side: the frame and the far edge of the AV lane in it (what a crossing has cleared)
-        self._frames = {side: (f, f.lane_y(self.config)[1]) for side in ("near", "far") for f in (Frame.of(self.config, side),)}
+        self._frames = {side: (f, f.lane_y(self.config)[1]) for side, f in frames.items()}
 
     def in_crosswalk(self, ego: EgoState, ped: np.ndarray) -> bool:
         """InCW for one pedestrian estimate (x, y, vx, vy[, crossing sign])."""

@@ -85,7 +85,7 @@ def _lane_band(cfg: Config) -> tuple[float, float]:
 def active_rows(cfg: Config, rect: np.ndarray) -> np.ndarray:
     """(N,) bool: the rows where the rectangle reaches into the AV's lane band (``_active_runs``)."""
     out = np.zeros(len(rect), dtype=bool)
-    for start, stop in _active_runs(np.asarray(rect, dtype=float), *_lane_band(cfg)).tolist():
+    for start, stop in _runs(rect, _lane_band(cfg)):
         out[start:stop] = True
     return out
 
@@ -95,14 +95,20 @@ def windows(cfg: Config, obstacles: list[np.ndarray]) -> list[Window]:
     band = _lane_band(cfg)
     out = []
     for i, rect in enumerate(obstacles):
-        out += [Window(((i, np.arange(start, stop)),)) for start, stop in _active_runs(np.asarray(rect, dtype=float), *band).tolist()]
+        out += [Window(((i, np.arange(start, stop)),)) for start, stop in _runs(rect, band)]
     return out
 
 
-@kernel
-def _active_runs(rect: np.ndarray, y_lo: float, y_hi: float) -> np.ndarray:
-    """(runs, 2): [start, stop) of each run of rows with rect[:, 3] >= y_lo and rect[:, 2] <= y_hi."""
+def _runs(rect: np.ndarray, band: tuple[float, float]) -> list[list[int]]:
+    """[start, stop) of each run of active rows of ``rect`` (``_active_runs``)."""
     out = np.empty((len(rect), 2), dtype=np.int64)
+    return out[: _active_runs(np.asarray(rect, dtype=float), *band, out)].tolist()
+
+
+@kernel
+def _active_runs(rect: np.ndarray, y_lo: float, y_hi: float, out: np.ndarray) -> int:
+    """How many runs of rows with rect[:, 3] >= y_lo and rect[:, 2] <= y_hi; ``out[i]`` gets the i-th
+    run's [start, stop)."""
     runs, start = 0, -1
     for k in range(len(rect)):
         if rect[k, 3] >= y_lo and rect[k, 2] <= y_hi:
@@ -114,7 +120,7 @@ def _active_runs(rect: np.ndarray, y_lo: float, y_hi: float) -> np.ndarray:
     if start >= 0:
         out[runs, 0], out[runs, 1] = start, len(rect)
         runs += 1
-    return out[:runs]
+    return runs
 
 
 def yield_only(cfg: Config, obstacles: list[np.ndarray], win: Window, protected: Sequence[bool], x0: float) -> bool:
@@ -256,18 +262,17 @@ def reachable(cfg: Config, x0: float, v0: float, hard: bool) -> tuple[np.ndarray
     veh = cfg.vehicle
     a_min, a_max, _, _ = veh.limits(hard)
     n, dt = cfg.horizon_steps, cfg.dt
-    return _reach(float(x0), float(v0), dt * a_max, veh.v_min, veh.v_max, dt, n), _reach(
-        float(x0), float(v0), dt * a_min, veh.v_min, veh.v_max, dt, n
-    )
+    far, near = np.empty(n), np.empty(n)
+    for a, out in ((a_max, far), (a_min, near)):
+        _reach(float(x0), float(v0), dt * a, veh.v_min, veh.v_max, dt, out)
+    return far, near
 
 
 @kernel
-def _reach(x0: float, v0: float, dv: float, v_min: float, v_max: float, dt: float, n: int) -> np.ndarray:
-    """x0 - dt cumsum(clip(v0 + dv k, v_min, v_max)), k = 0..n-1: constant acceleration (dv = dt a)
-    until a speed bound, then that bound (numpy's operations in numpy's order)."""
-    out = np.empty(n)
+def _reach(x0: float, v0: float, dv: float, v_min: float, v_max: float, dt: float, out: np.ndarray) -> None:
+    """out[k] = x0 - dt cumsum(clip(v0 + dv k, v_min, v_max)): constant acceleration (dv = dt a) until
+    a speed bound, then that bound (numpy's operations in numpy's order)."""
     total = 0.0
-    for k in range(n):
+    for k in range(len(out)):
         total += min(max(v0 + dv * k, v_min), v_max)
         out[k] = x0 - dt * total
-    return out

@@ -253,14 +253,12 @@ class DaqpQP(CompiledQP):
         h_inv = c_inv.T @ c_inv
         y_t, y_0 = -h_inv @ self._fT.toarray(), -h_inv @ self._f0  # y = y_0 + y_t theta
         free_t = np.vstack([self._GN @ y_t - self._hT.toarray(), self._zpB.toarray() + N @ y_t, data.Q])
-        self.free: tuple[sp.csr_array, np.ndarray] | None = (
-            sparse(free_t),
-            np.concatenate([self._GN @ y_0 - self._h0, self._zp0 + N @ y_0, data.q0]),
-        )
+        free_t, free_0 = sparse(free_t), np.concatenate([self._GN @ y_0 - self._h0, self._zp0 + N @ y_0, data.q0])
         n_rows, nz = self._GN.shape[0], len(zp0)
-        self._free_parts = (slice(0, n_rows), slice(n_rows, n_rows + nz), slice(n_rows + nz, n_rows + 2 * nz))
-        free_t, free_0 = self.free
-        self._free_args = (free_t.indptr, free_t.indices, free_t.data, free_0, n_rows, self._Psp.indptr, self._Psp.indices, self._Psp.data)
+        self._free_parts = (slice(n_rows, n_rows + nz), slice(n_rows + nz, n_rows + 2 * nz))  # z, q
+        # ``_unconstrained``'s arguments after theta (the map, its constant, the residual rows, P)
+        p_csr = (self._Psp.indptr, self._Psp.indices, self._Psp.data)
+        self.free: tuple | None = (free_t.indptr, free_t.indices, free_t.data, free_0, n_rows, *p_csr)
         self._solver = daqp.Model()
         settings = self._solver.settings
         settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
@@ -270,11 +268,12 @@ class DaqpQP(CompiledQP):
     def solve(self, qp: QPInput) -> QPResult:
         theta = self.theta(qp)
         if self.free is not None:
-            met, mapped, pz = _unconstrained(theta, *self._free_args)
-            if met:  # every row met (NaN is not): one iteration of the active-set method
-                z, q = mapped[self._free_parts[1]], mapped[self._free_parts[2]]
+            mapped, pz = np.empty(len(self.free[3])), np.empty(len(self._zp0))
+            if _unconstrained(theta, *self.free, mapped, pz):  # every row met (NaN is not): one iteration of the active-set method
+                z, q = (mapped[sl] for sl in self._free_parts)
                 return self.result(qp, theta, z, 0.5 * z @ pz + q @ z, 1, "Solved")
-        mapped = _affine(theta, *self._M_args)
+        mapped = np.empty(len(self._M_args[3]))
+        _affine(theta, *self._M_args, mapped)
         f, h, zp, q = (mapped[sl] for sl in self._parts)  # this solve's own buffer
         try:
             if not self._ready:  # the workspace set up on a QP that y = 0 meets (DAQP's setup refuses an infeasible one)
@@ -322,36 +321,30 @@ def _csr_rows(out: np.ndarray, first: int, last: int, indptr: np.ndarray, indice
 
 
 @kernel
-def _affine(theta, indptr, indices, data, const):
-    """A CSR matrix times theta plus ``const`` (scipy's row sums, then the constant: ``csr_times``
-    and an addition)."""
-    out = np.empty(len(const))
+def _affine(theta, indptr, indices, data, const, out) -> None:
+    """out = a CSR matrix times theta plus ``const`` (scipy's row sums, then the constant:
+    ``csr_times`` and an addition)."""
     _csr_rows(out, 0, len(const), indptr, indices, data, theta)
     for i in range(len(const)):
         out[i] += const[i]
-    return out
 
 
 @kernel
-def _unconstrained(theta, indptr, indices, data, const, n_rows, p_indptr, p_indices, p_data):
-    """The free path of ``DaqpQP.solve``: the free map times theta plus its constant, its first
-    ``n_rows`` rows (the residuals) first; if every one is <= 0, the rest (z, then q) and P z. Returns
-    (every row met, the mapped vector, P z); when a row is not met the rest is left unset."""
+def _unconstrained(theta, indptr, indices, data, const, n_rows, p_indptr, p_indices, p_data, mapped, pz) -> bool:
+    """The free path of ``DaqpQP.solve``: ``mapped`` = the free map times theta plus its constant, its
+    first ``n_rows`` rows (the residuals) first; if every one is <= 0, the rest (z, then q), and ``pz``
+    = P z. Returns whether every row was met; when one is not, the rest is left unset."""
     m = len(const)
-    mapped = np.empty(m)
     _csr_rows(mapped, 0, n_rows, indptr, indices, data, theta)
     for i in range(n_rows):
         mapped[i] += const[i]
         if not mapped[i] <= 0.0:
-            return False, mapped, mapped[:0]
+            return False
     _csr_rows(mapped, n_rows, m, indptr, indices, data, theta)
     for i in range(n_rows, m):
         mapped[i] += const[i]
-    nz = (m - n_rows) // 2
-    z = mapped[n_rows : n_rows + nz]
-    pz = np.empty(nz)
-    _csr_rows(pz, 0, nz, p_indptr, p_indices, p_data, z)
-    return True, mapped, pz
+    _csr_rows(pz, 0, len(pz), p_indptr, p_indices, p_data, mapped[n_rows : n_rows + len(pz)])
+    return True
 
 
 def infeasible(cfg: Config, status: str, iterations: int, fault: str = "") -> QPResult:

@@ -182,15 +182,15 @@ def rollout(cfg: Config, ego: EgoState, accels: np.ndarray) -> tuple[np.ndarray,
     a = np.array(accels, dtype=float)
     if a.shape != (n,):
         raise ValueError(f"accels must have {n} values (one per step of the horizon), got shape {a.shape}")
-    xs, vs = _rollout(float(ego.x), float(ego.v), a, float(cfg.dt))
+    xs, vs = np.empty(n + 1), np.empty(n + 1)
+    _rollout(float(ego.x), float(ego.v), a, float(cfg.dt), xs, vs)
     return xs, vs, a
 
 
 @kernel
-def _rollout(x: float, v: float, a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _rollout(x: float, v: float, a: np.ndarray, dt: float, xs: np.ndarray, vs: np.ndarray) -> None:
     """The loop of ``rollout``: fills x and v, clips ``a`` in place."""
     n = len(a)
-    xs, vs = np.empty(n + 1), np.empty(n + 1)
     xs[0], vs[0] = x, v
     clipping = False
     for k in range(n):
@@ -203,4 +203,3 @@ def _rollout(x: float, v: float, a: np.ndarray, dt: float) -> tuple[np.ndarray, 
         else:
             x, v = x - dt * v, v + dt * ak
         xs[k + 1], vs[k + 1] = x, v
-    return xs, vs

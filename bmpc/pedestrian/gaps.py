@@ -40,9 +40,8 @@ class GapTracker:
         self._approaching: set[int] = set()
 
     def update(self, av_ids: np.ndarray, av_x: np.ndarray, ped_x: float) -> bool:
-        half = self._cfg.vehicle.length / 2
-        ids = np.asarray(av_ids).tolist()  # a few AVs: Python's sets and floats, ``not_passed``'s test
-        now = {i for i, x in zip(ids, np.asarray(av_x, dtype=float).tolist(), strict=True) if x + half >= ped_x}
+        ids = np.asarray(av_ids).tolist()  # a few AVs: Python's sets
+        now = {i for i, coming in zip(ids, not_passed(self._cfg, np.asarray(av_x, dtype=float), ped_x).tolist(), strict=True) if coming}
         started = bool((self._approaching - now) & set(ids))
         self._approaching = now
         return started

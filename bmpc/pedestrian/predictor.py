@@ -215,13 +215,11 @@ def _curb_rows(out: np.ndarray, mean: np.ndarray, states: np.ndarray, near: floa
 
 
 @kernel
-def _mode_box(mean, states, g, t2, P, velocity_growth, k_sigma, near, far, half, drift):
-    """A mode's variances (N, 2) and rectangles (N, 4) (``Predictor._mode_box``): P_pos + t_k^2
+def _mode_box(mean, states, g, t2, P, velocity_growth, k_sigma, near, far, half, drift, var, rects) -> None:
+    """A mode's variances ``var`` (N, 2) and rectangles ``rects`` (N, 4) (``Predictor._mode_box``): P_pos + t_k^2
     sigma_v^2 per axis from its growth ``g`` (``_growth``), with ``velocity_growth`` sigma_v^2 plus the
     filter's velocity variance along the motion; then ``rectangles``, and with ``drift`` ``curb_bounded``."""
-    n = len(mean)
-    var = np.empty((n, 2))
-    for k in range(n):
+    for k in range(len(mean)):
         if velocity_growth:  # np.sqrt(sx^2 + (P_vv or 0)), then squared: numpy's order
             sx = np.sqrt(g[0, k] ** 2 + (P[2, 2] if g[4, k] != 0.0 else 0.0))
             sy = np.sqrt(g[1, k] ** 2 + (P[3, 3] if g[5, k] != 0.0 else 0.0))
@@ -230,11 +228,9 @@ def _mode_box(mean, states, g, t2, P, velocity_growth, k_sigma, near, far, half,
         else:
             var[k, 0] = P[0, 0] + g[2, k]
             var[k, 1] = P[1, 1] + g[3, k]
-    rects = np.empty((n, 4))
     _box_rows(rects, mean, var, k_sigma, half)
     if drift:
         _curb_rows(rects, mean, states, near, far, half)
-    return var, rects
 
 
 @kernel
@@ -252,11 +248,11 @@ def _cross_rows(out: np.ndarray, states: np.ndarray, x0: float, y0: float, speed
 
 
 @kernel
-def _keep_path(state: int, x0: float, y0: float, speed: float, cross_speed: float, ts: np.ndarray, road: np.ndarray):
-    """``Predictor._keep``; ``road``: (where an approach stops, the far curb's y, the far sidewalk's y)."""
+def _keep_path(state: int, x0: float, y0: float, speed: float, cross_speed: float, ts: np.ndarray, road: np.ndarray, mean, states) -> None:
+    """``Predictor._keep`` into ``mean`` (N, 2) and ``states`` (N,); ``road``: (where an approach
+    stops, the far curb's y, the far sidewalk's y)."""
     n = len(ts)
-    mean = np.empty((n, 2))
-    states = np.full(n, state, dtype=np.int64)
+    states[:] = state
     wait_x, far_curb, far_sidewalk = road[0], road[1], road[2]
     if state == _APPROACH:
         for k in range(n):
@@ -274,7 +270,6 @@ def _keep_path(state: int, x0: float, y0: float, speed: float, cross_speed: floa
     else:
         for k in range(n):
             mean[k, 0], mean[k, 1] = x0 + speed * ts[k], y0
-    return mean, states
 
 
 def _growth(p: PredictorConfig, t2: np.ndarray, states: np.ndarray) -> np.ndarray:
@@ -487,7 +482,11 @@ class Predictor:
         """Mean positions (N, 2) and states (N,) if no gap is accepted within the horizon: approaching
         to ``WAIT_X_PREDICTED`` and waiting there, waiting, crossing (or between the far curb and the
         far sidewalk) on ``_cross_rows``, walking on (``_keep_path``, compiled)."""
-        return _keep_path(int(self.state), float(pos[0]), float(pos[1]), self._walk_speed, self._cross_speed, self._steps, self._road)
+        mean, states = np.empty((len(self._steps), 2)), np.empty(len(self._steps), dtype=np.int64)
+        _keep_path(
+            int(self.state), float(pos[0]), float(pos[1]), self._walk_speed, self._cross_speed, self._steps, self._road, mean, states
+        )
+        return mean, states
 
     def _mode_cov(self, states: np.ndarray) -> np.ndarray:
         """(N, 2, 2): P_pos + t_k^2 Sigma_v for the direction of motion of the state at row k."""
@@ -505,7 +504,9 @@ class Predictor:
             if len(self._growths) >= 4096:  # a bound, never reached by the automaton's patterns
                 self._growths.clear()
             g = self._growths[key] = _growth(self.cfg.predictor, self._t2, states)
-        return _mode_box(mean, states, g, self._t2, self._tracker.P, *self._box_args)
+        var, rects = np.empty((len(mean), 2)), np.empty((len(mean), 4))
+        _mode_box(mean, states, g, self._t2, self._tracker.P, *self._box_args, var, rects)
+        return var, rects
 
     def _propagate(self, pos, vel, wait: float, p_now: float, av_x, av_v) -> tuple[Mode, ...]:
         cfg = self.cfg

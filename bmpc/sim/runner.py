@@ -62,7 +62,7 @@ def _worker_state(cfg_data: dict, model: dict, compiled: dict | None):
     _WORKER_STATE[:] = [(cfg_data, digest, state)]
     # What the worker holds from now on (its imports, Dask's state, this state) lives as long as the
     # worker: out of the cyclic collector's sight, so that its full collections during the episodes
-    # do not walk it (about 2 % of an episode on a worker).
+    # do not walk it (a one-off count: they took about 2 % of an episode on a worker).
     gc.freeze()
     return state
 
@@ -261,8 +261,9 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
 
 
 # What a worker does beside its tasks, which every episode of a few hundred ms pays for: Dask's
-# statistical profiler samples the task's thread every 10 ms (an episode took 0.16 s with it, 0.14 s
-# without, on one worker), the system monitor samples the process every 500 ms, the event loop's tick
+# statistical profiler samples the task's thread every 10 ms (on one worker, `bmpc simulate --n 50
+# --workers 1` printed 0.13-0.14 s per episode with it, 0.12 s without), the system monitor samples
+# the process every 500 ms, the event loop's tick
 # runs every 20 ms. Only the dashboard shows what they gather: without it, none or seldom.
 QUIET_CLUSTER = {
     "distributed.worker.profile.enabled": False,

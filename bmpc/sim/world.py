@@ -387,11 +387,7 @@ def _log_pedestrian(w: Walker, t: float, retained: tuple) -> None:
     rows = [m.rects[PREDICTION_STRIDE - 1 :: PREDICTION_STRIDE] for m in retained]
     track.boxes.append(np.concatenate(rows) if rows else np.zeros((0, 4)))
     per_mode = len(rows[0]) if rows else 0  # every mode logs the same rows of its horizon
-    flags = [m.name != "keep" for m in retained]
-    if len(flags) == 1:  # most steps
-        track.box_cross.append((np.ones if flags[0] else np.zeros)(per_mode, bool))
-    else:
-        track.box_cross.append(np.repeat(np.array(flags, bool), per_mode))
+    track.box_cross.append(np.repeat(np.array([m.name != "keep" for m in retained], bool), per_mode))
 
 
 def _log_av(track: AVTrack, t: float, ego: EgoState, plan: Plan, dt: float) -> None:
