@@ -220,7 +220,8 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
 
 def test_the_embedded_clusters_workers_do_no_background_profiling():
     """Without the dashboard nobody reads Dask's statistical profile: its 10 ms sampling of every
-    task (about a tenth of an episode on one worker) is off, the tick slowed."""
+    task (about a tenth of an episode on one worker) is off, the tick slowed; the workers import
+    the episode's modules as they start (``WORKER_IMPORTS``), before their first task."""
     import dask
 
     from bmpc.sim.runner import dask_client
@@ -228,8 +229,14 @@ def test_the_embedded_clusters_workers_do_no_background_profiling():
     def settings():
         return dask.config.get("distributed.worker.profile.enabled"), dask.config.get("distributed.admin.tick.interval")
 
+    def imported():  # before any task: the episode's modules came with the worker's start
+        import sys
+
+        return sorted(m for m in ("bmpc.sim.episode", "bmpc.record", "filterpy.kalman") if m in sys.modules)
+
     with dask_client(1, None) as client:
         assert list(client.run(settings).values()) == [(False, "1s")]
+        assert list(client.run(imported).values()) == [["bmpc.record", "bmpc.sim.episode", "filterpy.kalman"]]
     assert dask.config.get("distributed.worker.profile.enabled") is True  # the client's own configuration is left as it was
 
 

@@ -272,6 +272,12 @@ QUIET_CLUSTER = {
 }
 
 
+# What a worker's first task would import (about 1.7 s: the episode's modules, filterpy's scipy,
+# Rerun), imported as the worker starts instead (Dask's ``preload``): while the client still
+# compiles the QP, not after it.
+WORKER_IMPORTS = ("bmpc.sim.episode", "bmpc.record")
+
+
 def _local_cluster(workers: int, dashboard: bool):
     import dask
     from distributed import LocalCluster
@@ -288,6 +294,7 @@ def _local_cluster(workers: int, dashboard: bool):
             worker_dashboard_address=None,
             death_timeout=DEATH_TIMEOUT,
             silence_logs=logging.ERROR,
+            preload=list(WORKER_IMPORTS),
         )
 
 
