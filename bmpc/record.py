@@ -1,9 +1,10 @@
 """The Rerun recording schema: every entity path and the timeline, in one place.
 
 The simulator turns an ``EpisodeLog`` into one .rrd recording (``encode``); the analysis reads the
-same names back into pandas (``read``). Everything is written in columns (``Chunk.from_columns``,
-the chunk-level twin of ``send_columns``), one chunk per entity at the end of an episode, not one
-call per scalar per step. This module imports nothing from ``bmpc.sim``.
+same names back into pandas (``read``). Everything is written in columns (Rerun's chunks of Arrow
+columns, as ``Chunk.from_columns`` makes them, the chunk-level twin of ``send_columns``), one chunk
+per entity at the end of an episode, not one call per scalar per step. This module imports nothing
+from ``bmpc.sim``.
 
 Schema version ``SCHEMA_VERSION`` (in ``episode``); ``read`` refuses recordings of any other
 version. Timeline ``sim_time`` (seconds since the first pedestrian appeared). Entities (``<j>``: a
@@ -55,7 +56,9 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import rerun as rr
+from rerun._send_columns import build_column_args
 from rerun.chunk import Chunk, ChunkStore
+from rerun_bindings import ChunkInternal
 
 from bmpc.config import Config, from_dict, per_config, to_dict
 from bmpc.controllers import CONTROLLERS, REGISTRY
@@ -270,8 +273,71 @@ def _as_recorded(t) -> np.ndarray:
     return (np.asarray(t, dtype=float) * 1e9).astype(np.int64) / 1e9
 
 
-def _time(t) -> list[rr.TimeColumn]:
-    return [rr.TimeColumn(TIMELINE, duration=np.asarray(t, dtype=float))]
+def _time(t) -> dict[str, pa.Array]:
+    """A chunk's timeline: times [s] as Rerun's durations (``rr.TimeColumn``'s array)."""
+    return {TIMELINE: rr.TimeColumn(TIMELINE, duration=np.asarray(t, dtype=float)).as_arrow_array()}
+
+
+# -- Rerun's columns as Arrow arrays ---------------------------------------------------------------
+# ``rr.<Archetype>.columns`` and ``Chunk.from_columns`` check and convert every column on each call,
+# about half of an episode's encoding. A recording's columns are few and fixed, so they are made
+# here directly: in the Arrow types Rerun gives them, under the descriptors Rerun's own columns carry
+# (taken once; tests/test_record.py checks both against Rerun's API). ``build_column_args`` and
+# ``ChunkInternal`` are rerun-sdk 0.41's own path from columns to a chunk (pinned below 0.42).
+
+Components = dict  # a chunk's component columns: Rerun's ComponentDescriptor -> its Arrow array
+_VEC2 = pa.list_(pa.field("item", pa.float32(), nullable=False), 2)  # Rerun's 2D vectors (Vec2D)
+
+
+def _args(columns) -> Components:
+    """The descriptors and arrays of an archetype's ``columns`` as ``Chunk.from_columns`` hands them on."""
+    return build_column_args((), columns)[1]
+
+
+@functools.cache
+def _descriptor(archetype: str, component: str) -> rr.ComponentDescriptor:
+    """Rerun's descriptor of ``archetype``'s ``component``, from Rerun's own column of one sample
+    value; ``"AnyValues"``: the value named ``component`` (a name alone: a sample would make Rerun
+    remember its type for that name in this process)."""
+    if archetype == "AnyValues":
+        return rr.ComponentDescriptor(component)
+    sample = {"centers": [[0.0, 0.0]], "half_sizes": [[0.0, 0.0]], "positions": [[0.0, 0.0]], "text": ["-"]}.get(component, [0.0])
+    (out,) = _args(getattr(rr, archetype).columns(**{component: sample}))
+    return out
+
+
+def _rows(values, offsets: np.ndarray | None = None) -> pa.ListArray:
+    """A component column whose row i holds ``values[offsets[i]:offsets[i + 1]]`` (default: one value
+    per row). ``values``: an Arrow array, a numpy array (n,), or (n, 2) points (Rerun's float32 Vec2D)."""
+    if not isinstance(values, pa.Array):
+        v = np.asarray(values)
+        values = pa.FixedSizeListArray.from_arrays(pa.array(v.astype(np.float32).reshape(-1)), type=_VEC2) if v.ndim == 2 else pa.array(v)
+    if offsets is None:
+        offsets = np.arange(len(values) + 1, dtype=np.int32)
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), values)
+
+
+def _one_row(values: Mapping[str, Any]) -> Components:
+    """AnyValues of one row from Python values (each as Arrow infers its type, as Rerun does)."""
+    return _components("AnyValues", **{k: pa.array([v]) for k, v in values.items()})
+
+
+def _offsets(sizes) -> np.ndarray:
+    """Row offsets of rows of ``sizes`` instances each (``partition``'s)."""
+    out = np.zeros(len(sizes) + 1, dtype=np.int32)
+    np.cumsum(sizes, out=out[1:])
+    return out
+
+
+def _components(archetype: str, **values) -> Components:
+    """The columns of ``archetype`` (``"AnyValues"``: values by name), each as ``_rows`` (an
+    (array, offsets) pair: rows of several instances)."""
+    return {_descriptor(archetype, k): _rows(*v) if isinstance(v, tuple) else _rows(v) for k, v in values.items()}
+
+
+def _new_chunk(entity: str, times: dict[str, pa.Array], columns: Components) -> Chunk:
+    """A chunk of its own (fresh chunk and row ids): ``Chunk.from_columns``'s native call."""
+    return Chunk(ChunkInternal.from_columns(entity, times, columns))
 
 
 def _box(x0: float, x1: float, y0: float, y1: float) -> tuple[list[float], list[float]]:
@@ -303,18 +369,18 @@ built once per process (their columns cached; each recording gets chunks of its 
 def _static_row(entity: str, archetype, **fields) -> Row:
     """One static row of ``archetype`` whose instances are the lists in ``fields``."""
     n = len(next(iter(fields.values())))
-    return entity, archetype.columns(**fields).partition([n])
+    return entity, _args(archetype.columns(**fields).partition([n]))
 
 
 def _static(entity: str, archetype, draw_order: float, **fields) -> list[Row]:
     """One static row of ``archetype`` with every instance in ``fields`` (lists of equal length),
     and its draw order (a component of its own row)."""
-    return [_static_row(entity, archetype, **fields), (entity, archetype.columns(draw_order=[draw_order]))]
+    return [_static_row(entity, archetype, **fields), (entity, _args(archetype.columns(draw_order=[draw_order])))]
 
 
 def _chunk(row: Row) -> Chunk:
     """A chunk of its own for a (cached) static row."""
-    return Chunk.from_columns(row[0], [], row[1])
+    return _new_chunk(row[0], {}, row[1])
 
 
 def _chunks_of(rows: tuple[Row, ...] | list[Row]) -> list[Chunk]:
@@ -337,7 +403,7 @@ def _av_rows(av_id: int) -> tuple[Row, Row, tuple[Row, ...]]:
     box = _static_row(f"{AV_BOX}/{av_id}", rr.Boxes2D, colors=[(*color, 255), (*color, 90)], labels=[f"AV {av_id}", ""], radii=[0.12, 0.04])
     plan = _static_row(f"{AV_BOX}/{av_id}/plan", rr.Points2D, radii=[0.25], colors=[color])
     lines = tuple(
-        (f"{PLOTS}/{name}/{av_id}", rr.SeriesLines.columns(colors=[color], names=[f"AV {av_id}"]))
+        (f"{PLOTS}/{name}/{av_id}", _args(rr.SeriesLines.columns(colors=[color], names=[f"AV {av_id}"])))
         for name in ("speed", "accel", "solve_time_ms")
     )
     return box, plan, lines
@@ -436,12 +502,10 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     meta = log.meta
     out: list[Chunk] = []
 
-    def send(entity: str, times: list[rr.TimeColumn], columns) -> None:  # times: _time of the entity's steps, made once
-        out.append(Chunk.from_columns(entity, times, columns))
+    def send(entity: str, times: dict[str, pa.Array], columns: Components) -> None:  # times: _time of the entity's steps, made once
+        out.append(_new_chunk(entity, times, columns))
 
-    values = {k: [v] for k, v in meta.items()}
-    values["schema_version"] = [SCHEMA_VERSION]
-    out.append(Chunk.from_columns(EPISODE, [], rr.AnyValues.columns(**values, config=[_config_json(cfg)])))
+    send(EPISODE, {}, _one_row({**meta, "schema_version": SCHEMA_VERSION, "config": _config_json(cfg)}))
     out += _chunks_of(_scene(cfg, tuple(Frame.of(cfg, p.info["side"], p.info["direction"]) for p in log.peds.values())))
     occluder = json.loads(meta.get("occluder", "[]"))
     if occluder:  # a scenario's parked vehicle (bmpc scenarios)
@@ -452,27 +516,28 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
     half_b = cfg.pedestrian.body_size / 2
     for j, ped in log.peds.items():
         t = np.asarray(ped.t)
-        out.append(Chunk.from_columns(f"{PEDS}/{j}/info", [], rr.AnyValues.columns(**{k: [ped.info[k]] for k in PED_INFO})))
+        send(f"{PEDS}/{j}/info", {}, _one_row({k: ped.info[k] for k in PED_INFO}))
         if not len(t):
             continue
         tr, est = ped.truth, ped.estimate
         steps = _time(t)
-        send(f"{PEDS}/{j}/true", steps, _any_values({k: np.asarray(v) for k, v in tr.items()}))
-        send(f"{PEDS}/{j}/estimate", steps, _any_values({k: np.asarray(v) for k, v in est.items()}))
-        centers = np.stack([tr["x"], tr["y"]], axis=1)
+        send(f"{PEDS}/{j}/true", steps, _components("AnyValues", **{k: np.asarray(v) for k, v in tr.items()}))
+        send(f"{PEDS}/{j}/estimate", steps, _components("AnyValues", **{k: np.asarray(v) for k, v in est.items()}))
         box_row, estimate_row = _chunks_of(_ped_rows(j, half_b))  # what does not change over time: one static row each
         out.append(box_row)
-        send(f"{PED_WORLD}/{j}/true", steps, rr.Boxes2D.columns(centers=centers))
+        send(f"{PED_WORLD}/{j}/true", steps, _components("Boxes2D", centers=np.stack([tr["x"], tr["y"]], axis=1)))
         out.append(estimate_row)
-        send(f"{PED_WORLD}/{j}/estimate", steps, rr.Points2D.columns(positions=np.stack([est["x"], est["y"]], axis=1)))
+        send(f"{PED_WORLD}/{j}/estimate", steps, _components("Points2D", positions=np.stack([est["x"], est["y"]], axis=1)))
         boxes = np.concatenate(ped.boxes) if ped.boxes else np.zeros((0, 4))
-        columns = rr.Boxes2D.columns(
-            centers=np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1),
-            half_sizes=np.stack([(boxes[:, 1] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 2]) / 2], axis=1),
-            colors=_box_colors(cfg, ped),
-            radii=np.full(len(boxes), 0.05),
+        rows = _offsets([len(b) for b in ped.boxes])
+        columns = _components(
+            "Boxes2D",
+            half_sizes=(np.stack([(boxes[:, 1] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 2]) / 2], axis=1), rows),
+            centers=(np.stack([(boxes[:, 0] + boxes[:, 1]) / 2, (boxes[:, 2] + boxes[:, 3]) / 2], axis=1), rows),
+            colors=(_packed(_box_colors(cfg, ped)), rows),
+            radii=(np.full(len(boxes), 0.05, dtype=np.float32), rows),
         )
-        send(f"{PED_WORLD}/{j}/prediction", steps, columns.partition([len(b) for b in ped.boxes]))
+        send(f"{PED_WORLD}/{j}/prediction", steps, columns)
     veh = cfg.vehicle
     for av_id, track in log.avs.items():
         if not track.t:
@@ -484,24 +549,25 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         h = np.tile([[veh.length / 2, veh.width / 2], [veh.length / 2 + veh.dx_uncertainty, veh.width / 2 + veh.dy_uncertainty]], (n, 1))
         box_row, plan_row, line_rows = _av_rows(av_id)
         out.append(_chunk(box_row))
-        send(f"{AV_BOX}/{av_id}", steps, rr.Boxes2D.columns(centers=c, half_sizes=h).partition(np.full(n, 2)))
+        two = np.arange(0, 2 * n + 1, 2, dtype=np.int32)  # two boxes a step
+        send(f"{AV_BOX}/{av_id}", steps, _components("Boxes2D", half_sizes=(h, two), centers=(c, two)))
         if track.plan_x:
             px = np.concatenate(track.plan_x)
             plan = np.stack([px, np.full(len(px), cfg.road.lane_center_y)], axis=1)
             out.append(_chunk(plan_row))
-            send(f"{AV_BOX}/{av_id}/plan", steps, rr.Points2D.columns(positions=plan).partition([len(x) for x in track.plan_x]))
+            send(f"{AV_BOX}/{av_id}/plan", steps, _components("Points2D", positions=(plan, _offsets([len(x) for x in track.plan_x]))))
         fields = _av_values(track, arrow_text=True)
-        send(f"{AVS}/{av_id}", steps, _any_values(fields))
+        send(f"{AVS}/{av_id}", steps, _components("AnyValues", **fields))
         series = (fields["v"], fields["a"], fields["solve_time_s"] * 1e3)
         for line_row, values in zip(line_rows, series, strict=True):
-            send(line_row[0], steps, rr.Scalars.columns(scalars=values))
+            send(line_row[0], steps, _components("Scalars", scalars=np.asarray(values, dtype=float)))
             out.append(_chunk(line_row))
     for kind in EVENT_KINDS:
         evs = [e for e in log.events if e.kind == kind]
         if not evs:
             continue
         te = _time([e.t for e in evs])
-        send(f"{EVENTS}/{kind}", te, rr.TextLog.columns(text=[e.text for e in evs]))
+        send(f"{EVENTS}/{kind}", te, _components("TextLog", text=pa.array([e.text for e in evs], pa.string())))
         extra = {
             "av": np.array([e.av for e in evs]),
             "ped": np.array([e.ped for e in evs]),
@@ -509,16 +575,14 @@ def _chunks(cfg: Config, log: EpisodeLog) -> list[Chunk]:
         }
         if kind == "decision":
             extra["accepted"] = np.array([e.accepted for e in evs])
-        send(f"{EVENTS}/{kind}", te, _any_values(extra))
+        send(f"{EVENTS}/{kind}", te, _components("AnyValues", **extra))
     return out
 
 
-def _any_values(columns: dict[str, np.ndarray]):
-    """``rr.AnyValues.columns`` of one value per row, each numpy column handed over as an Arrow
-    array: the same column Rerun makes of it, without the Python list of one-element lists it builds
-    from a numpy column first (about a tenth of an episode's encoding). Arrow arrays pass through."""
-    numpy = lambda v: isinstance(v, np.ndarray) and v.ndim == 1 and v.dtype.kind in "biufU"  # noqa: E731
-    return rr.AnyValues.columns(**{k: pa.array(v) if numpy(v) else v for k, v in columns.items()})
+def _packed(rgba: np.ndarray) -> np.ndarray:
+    """(n, 4) uint8 RGBA as Rerun's colours: one uint32 0xRRGGBBAA each."""
+    c = np.asarray(rgba, dtype=np.uint32)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | c[:, 3]
 
 
 def _box_colors(cfg: Config, ped: PedTrack) -> np.ndarray:
