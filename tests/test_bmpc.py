@@ -398,3 +398,52 @@ def test_the_unconstrained_optimum_skips_daqp_only_when_it_meets_every_row(cfg):
             assert calls["n"] == before + 1 and a.iterations == b.iterations
             via_daqp += 1
     assert skipped >= 10 and via_daqp >= 10
+
+
+def test_two_sided_rows_give_daqp_s_one_sided_answer_to_the_bit(cfg):
+    """``DaqpQP`` hands DAQP each row and its exact negation as one two-sided row: the same y, the
+    same iterations and exit flag as DAQP on the one-sided rows G N y <= h, on QPs where rows bind."""
+    import daqp
+
+    from bmpc.control.collision import side_bounds
+    from bmpc.control.qp import _affine, _bounds, qp_variant
+
+    ctrl = BMPC(cfg)
+    rng = np.random.default_rng(11)
+    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
+    one_sided = {}
+    compared = 0
+    for i in range(80):
+        ego, rect = random_scenario(cfg, rng)
+        wins = windows(cfg, [rect]) if i % 3 else []
+        leader = ego.x - 20.0 - float(rng.uniform(5.0, 14.0)) * ts if i % 2 else None
+        lo, hi = side_bounds(cfg, [rect], wins, ("yield",) * len(wins), cfg.mpc.inactive_bound)
+        qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(leader), bool(i % 4 == 0))
+        fast = ctrl._fast[qp_variant(qp, cfg.mpc.inactive_bound)]
+        assert 2 * len(fast._upper) - (fast._lower_of < 0).sum() == fast._GN.shape[0]  # every row once
+        mapped = np.empty(len(fast._M_args[3]))
+        _affine(fast.theta(qp), *fast._M_args, mapped)
+        f, h = mapped[fast._parts[0]], mapped[fast._parts[1]]
+        if (fast._GN @ np.linalg.solve(fast._H, -f) - h).max() <= 0:
+            continue  # nothing binds: no DAQP call
+        ref = one_sided.get(id(fast))
+        if ref is None:
+            ref = one_sided[id(fast)] = daqp.Model()
+            settings = ref.settings
+            settings["presolve"] = 0
+            ref.settings = settings
+            ref.setup(fast._H, np.zeros_like(f), fast._GN, np.ones_like(h), np.full(len(h), -1e30))
+        ref.update(f=f, bupper=h, sense=np.zeros(len(h), dtype=np.intc))
+        y_ref, _, flag_ref, info_ref = ref.solve()
+        if not fast._ready:  # the workspace set up by a solve on the DAQP path
+            free, fast.free = fast.free, None
+            fast.solve(qp)
+            fast.free = free
+        upper, lower = np.empty(len(fast._upper)), np.empty(len(fast._upper))
+        _bounds(h, fast._upper, fast._lower_of, upper, lower)
+        fast._solver.update(f=f, bupper=upper, blower=lower, sense=fast._sense)
+        y, _, flag, info = fast._solver.solve()
+        assert flag == flag_ref and info["iterations"] == info_ref["iterations"]
+        assert np.array_equal(np.asarray(y), np.asarray(y_ref))
+        compared += 1
+    assert compared >= 10

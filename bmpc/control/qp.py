@@ -243,8 +243,13 @@ class DaqpQP(CompiledQP):
         self._parts = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(cuts))
         # f, h, z_p and q in one compiled product plus their constants (``_affine``)
         self._M_args = (self._M.indptr, self._M.indices, self._M.data, np.concatenate([self._f0, self._h0, zp0, data.q0]))
-        self._sense = np.zeros(self._GN.shape[0], dtype=np.intc)
-        self._lower = np.full(self._GN.shape[0], -1e30)  # one-sided rows: G N y <= h
+        # A row and its exact negation (an upper and a lower bound of one expression) go to DAQP as
+        # one two-sided row, -h_j <= g_i y <= h_i: 452 rows become 251, and DAQP's iterations, exit
+        # flags and y are the same to the bit (a lower bound's slack is the negated row's), in about
+        # two thirds of the time
+        self._upper, self._lower_of = _two_sided_rows(self._GN)
+        self._A = np.ascontiguousarray(self._GN[self._upper])
+        self._sense = np.zeros(len(self._upper), dtype=np.intc)
         # The unconstrained optimum y = -H^{-1} f(theta) is affine in theta, and so are its rows' residuals
         # G N y - h(theta) and its z = z_p(theta) + N y: all three (with q(theta), for the cost) in one
         # sparse product. When it meets every row it is the QP's optimum (DAQP's own first iteration ends
@@ -276,14 +281,17 @@ class DaqpQP(CompiledQP):
         _affine(theta, *self._M_args, mapped)
         f, h, zp, q = (mapped[sl] for sl in self._parts)  # this solve's own buffer
         try:
+            upper, lower = np.empty(len(self._upper)), np.empty(len(self._upper))
             if not self._ready:  # the workspace set up on a QP that y = 0 meets (DAQP's setup refuses an infeasible one)
-                flag, _ = self._solver.setup(self._H, np.zeros_like(f), self._GN, np.ones_like(h), self._lower)
+                upper[:], lower[:] = 1.0, -1e30  # one-sided: the update gives each row its bounds
+                flag, _ = self._solver.setup(self._H, np.zeros_like(f), self._A, upper, lower)
                 if flag < 0:
                     raise RuntimeError(f"setup exit flag {flag}")
                 self._ready = True
+            _bounds(h, self._upper, self._lower_of, upper, lower)
             # a cold start each time: DAQP 0.11 warm-started from the previous working set can call a
             # primal-infeasible QP solved (seen in the tests), so the working set is cleared
-            self._solver.update(f=f, bupper=h, sense=self._sense)
+            self._solver.update(f=f, bupper=upper, blower=lower, sense=self._sense)
             y, _, exitflag, info = self._solver.solve()
         except Exception as exc:  # a solver that raises is a fault of this step, not of the run
             self._ready = False
@@ -307,6 +315,32 @@ class DaqpQP(CompiledQP):
         z += self._N @ y
         obj = 0.5 * z @ csr_times(self._Psp, z) + q @ z
         return self.result(qp, theta, z, obj, iters, "Solved")
+
+
+def _two_sided_rows(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """DAQP's rows of the inequalities G y <= h: each row of G once, in order (``upper``), with the
+    row that is exactly its negation (``lower_of``, -1: none), which becomes its lower bound."""
+    rows: dict[bytes, list[int]] = {}
+    for i, row in enumerate(G):
+        rows.setdefault(row.tobytes(), []).append(i)
+    upper, lower_of, taken = [], [], set()
+    for i, row in enumerate(G):
+        if i in taken:
+            continue
+        j = next((j for j in rows.get((-row).tobytes(), ()) if j > i and j not in taken), -1)
+        taken.add(j)
+        upper.append(i)
+        lower_of.append(j)
+    return np.array(upper, dtype=np.int64), np.array(lower_of, dtype=np.int64)
+
+
+@kernel
+def _bounds(h: np.ndarray, upper: np.ndarray, lower_of: np.ndarray, out_upper: np.ndarray, out_lower: np.ndarray) -> None:
+    """The two-sided rows' bounds from h: h of the row, and -h of its negation (-1e30: none)."""
+    for k in range(len(upper)):
+        out_upper[k] = h[upper[k]]
+        j = lower_of[k]
+        out_lower[k] = -h[j] if j >= 0 else -1e30
 
 
 @kernel
