@@ -109,6 +109,24 @@ def test_the_qp_products_are_scipys_sums():
         assert not qp._unconstrained(theta, free.indptr, free.indices, free.data, const, 20, p.indptr, p.indices, p.data, mapped, pz)
 
 
+def test_theta_is_each_field_at_its_slice():
+    """``QPData.theta`` (``_fill_theta``) puts each QPInput field where the compiled order has it."""
+    from bmpc.control.model import compile_variants
+
+    rng = np.random.default_rng(5)
+    unbounded = collision.unbounded(N, CFG.mpc.inactive_bound)
+    for data in compile_variants(CFG).values():
+        for _ in range(20):
+            lo, hi, lead = (rng.normal(0, 30, N) for _ in range(3))
+            if rng.integers(2):
+                lo, hi = unbounded  # the read-only unbounded rows, as side_bounds hands them
+            inp = qp.QPInput(*rng.normal(0, 10, 4), lo, hi, lead, bool(rng.integers(2)))
+            want = data.theta_base[inp.hard].copy()
+            for name, sl in data.at.items():
+                want[sl] = getattr(inp, name)
+            assert _same(data.theta(inp), want)
+
+
 def test_the_checks_and_tests_are_numpys():
     rng = np.random.default_rng(5)
     big = CFG.mpc.inactive_bound

@@ -14,6 +14,7 @@ through ``Problem.solve``; tests check that all three agree.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -131,9 +132,40 @@ class QPData:
     def theta(self, qp: QPInput) -> np.ndarray:
         """The parameter vector, in the compiled order (the same values as ``Model.values``)."""
         out = self.theta_base[qp.hard].copy()
-        for name, sl in self.at.items():
-            out[sl] = getattr(qp, name)
+        _fill_theta(out, self._starts, qp.x0, qp.v0, qp.a_prev, qp.target, qp.lo, qp.hi, qp.lead)
         return out
+
+    @functools.cached_property
+    def _starts(self) -> np.ndarray:
+        """Where each field of ``THETA_FIELDS`` starts in theta (-1: not a parameter of this variant)."""
+        return np.array([self.at[f].start if f in self.at else -1 for f in THETA_FIELDS], dtype=np.int64)
+
+
+THETA_FIELDS = ("x0", "v0", "a_prev", "target", "lo", "hi", "lead")  # QPInput's parameters, in ``_fill_theta``'s order
+
+
+@kernel
+def _fill_theta(out, starts, x0, v0, a_prev, target, lo, hi, lead) -> None:
+    """``QPData.theta``: each field's value at its start (the scalars one entry, the bounds N)."""
+    if starts[0] >= 0:
+        out[starts[0]] = x0
+    if starts[1] >= 0:
+        out[starts[1]] = v0
+    if starts[2] >= 0:
+        out[starts[2]] = a_prev
+    if starts[3] >= 0:
+        out[starts[3]] = target
+    _put(out, starts[4], lo)
+    _put(out, starts[5], hi)
+    _put(out, starts[6], lead)
+
+
+@kernel
+def _put(out, start, values) -> None:
+    """out[start:start + len(values)] = values (start -1: nothing)."""
+    if start >= 0:
+        for k in range(len(values)):
+            out[start + k] = values[k]
 
 
 class CompiledQP:
