@@ -401,8 +401,9 @@ def test_the_unconstrained_optimum_skips_daqp_only_when_it_meets_every_row(cfg):
 
 
 def test_two_sided_rows_give_daqp_s_one_sided_answer_to_the_bit(cfg):
-    """``DaqpQP`` hands DAQP each row and its exact negation as one two-sided row: the same y, the
-    same iterations and exit flag as DAQP on the one-sided rows G N y <= h, on QPs where rows bind."""
+    """``DaqpQP`` hands DAQP each row and its exact negation as one two-sided row: on these QPs where
+    rows bind, the same y, iterations and exit flag as DAQP on the one-sided rows G N y <= h (a tie
+    between two equally violated rows, rare, may be broken the other way: other iterations)."""
     import daqp
 
     from bmpc.control.collision import side_bounds

@@ -276,9 +276,11 @@ class DaqpQP(CompiledQP):
         # f, h, z_p and q in one compiled product plus their constants (``_affine``)
         self._M_args = (self._M.indptr, self._M.indices, self._M.data, np.concatenate([self._f0, self._h0, zp0, data.q0]))
         # A row and its exact negation (an upper and a lower bound of one expression) go to DAQP as
-        # one two-sided row, -h_j <= g_i y <= h_i: 452 rows become 251, and DAQP's iterations, exit
-        # flags and y are the same to the bit (a lower bound's slack is the negated row's), in about
-        # two thirds of the time
+        # one two-sided row, -h_j <= g_i y <= h_i: 452 rows become 251, solved in about two thirds of
+        # the time. A lower bound's slack is the negated row's to the bit, so DAQP takes the same
+        # steps to the same y; only where two rows are exactly as violated can it pick the other one
+        # first (their order changed), which in 250 B-MPC episodes changed the iteration count of 9
+        # steps and no plan
         self._upper, self._lower_of = _two_sided_rows(self._GN)
         self._A = np.ascontiguousarray(self._GN[self._upper])
         self._sense = np.zeros(len(self._upper), dtype=np.intc)
