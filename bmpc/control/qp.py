@@ -279,7 +279,7 @@ class DaqpQP(CompiledQP):
         # one two-sided row, -h_j <= g_i y <= h_i: 452 rows become 251, solved in about two thirds of
         # the time. A lower bound's slack is the negated row's to the bit, so DAQP takes the same
         # steps to the same y; only where two rows are exactly as violated can it pick the other one
-        # first (their order changed), which in 250 B-MPC episodes changed the iteration count of 9
+        # first (their order changed), which in 250 B-MPC episodes changed the iteration count of 10
         # steps and no plan
         self._upper, self._lower_of = _two_sided_rows(self._GN)
         self._A = np.ascontiguousarray(self._GN[self._upper])
