@@ -221,7 +221,7 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
 def test_the_embedded_clusters_workers_do_no_background_profiling():
     """Without the dashboard nobody reads Dask's statistical profile: its 10 ms sampling of every
     task (about a tenth of an episode on one worker) is off, the tick slowed; the workers import
-    the episode's modules as they start (``WORKER_IMPORTS``), before their first task."""
+    the episode's modules as the cluster comes up (``WORKER_IMPORTS``), before their first task."""
     import dask
 
     from bmpc.sim.runner import dask_client
@@ -229,7 +229,7 @@ def test_the_embedded_clusters_workers_do_no_background_profiling():
     def settings():
         return dask.config.get("distributed.worker.profile.enabled"), dask.config.get("distributed.admin.tick.interval")
 
-    def imported():  # before any task: the episode's modules came with the worker's start
+    def imported():  # before any task: the episode's modules were imported as the cluster came up
         import sys
 
         return sorted(m for m in ("bmpc.sim.episode", "bmpc.record", "filterpy.kalman") if m in sys.modules)

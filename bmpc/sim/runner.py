@@ -17,6 +17,7 @@ import concurrent.futures
 import contextlib
 import gc
 import hashlib
+import importlib
 import itertools
 import json
 import logging
@@ -251,9 +252,10 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
     client = Client(cluster)
-    if dashboard and announce is not None:
-        announce(f"Dask dashboard: {client.dashboard_link}")
     try:
+        client.run(_import_episode_modules)  # a worker a nanny restarts later imports them at its first task
+        if dashboard and announce is not None:
+            announce(f"Dask dashboard: {client.dashboard_link}")
         yield client
     finally:
         client.close()
@@ -273,9 +275,16 @@ QUIET_CLUSTER = {
 
 
 # What a worker's first task would import (about 1.7 s: the episode's modules, filterpy's scipy,
-# Rerun), imported as the worker starts instead (Dask's ``preload``): while the client still
-# compiles the QP, not after it.
+# Rerun), imported on every worker of the embedded cluster as soon as it is up (``dask_client``),
+# while the client still compiles the QP (``simulate``'s thread), not at the first task. Not in the
+# workers' start itself (Dask's ``preload``): a nanny gives its worker DEATH_TIMEOUT s to start, and
+# on a loaded machine the imports took longer (seen in make test-slow: "failure-to-start").
 WORKER_IMPORTS = ("bmpc.sim.episode", "bmpc.record")
+
+
+def _import_episode_modules() -> None:
+    for name in WORKER_IMPORTS:
+        importlib.import_module(name)
 
 
 def _local_cluster(workers: int, dashboard: bool):
@@ -294,7 +303,6 @@ def _local_cluster(workers: int, dashboard: bool):
             worker_dashboard_address=None,
             death_timeout=DEATH_TIMEOUT,
             silence_logs=logging.ERROR,
-            preload=list(WORKER_IMPORTS),
         )
 
 
