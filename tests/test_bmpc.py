@@ -349,10 +349,23 @@ def test_the_direct_sparse_product_is_scipys_to_the_bit(ctrl):
                 assert np.array_equal(csr_times(m, x), m @ x)
 
 
+def _random_qps(ctrl: BMPC, rng: np.random.Generator, n: int):
+    """``n`` QPs of random scenarios: with and without a window, a leader, the hard bounds."""
+    from bmpc.control.collision import side_bounds
+
+    cfg = ctrl.config
+    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
+    for i in range(n):
+        ego, rect = random_scenario(cfg, rng)
+        wins = windows(cfg, [rect]) if i % 3 else []
+        leader = ego.x - 20.0 - float(rng.uniform(5.0, 14.0)) * ts if i % 2 else None
+        lo, hi = side_bounds(cfg, [rect], wins, ("yield",) * len(wins), cfg.mpc.inactive_bound)
+        yield ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(leader), bool(i % 4 == 0))
+
+
 def test_the_unconstrained_optimum_skips_daqp_only_when_it_meets_every_row(cfg):
     """``DaqpQP.free``: a QP whose unconstrained optimum meets every row gets it without DAQP, equal to
     DAQP's own answer (``free = None``) to 1e-9; one with a row that binds goes to DAQP."""
-    from bmpc.control.collision import side_bounds
 
     ctrl = BMPC(cfg)
     plain = BMPC(cfg, compiled={v: f.data for v, f in ctrl._fast.items()})
@@ -373,15 +386,8 @@ def test_the_unconstrained_optimum_skips_daqp_only_when_it_meets_every_row(cfg):
 
     for fast in ctrl._fast.values():
         fast._solver = Counted(fast._solver)
-    rng = np.random.default_rng(7)
-    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
     skipped = via_daqp = 0
-    for i in range(60):
-        ego, rect = random_scenario(cfg, rng)
-        wins = windows(cfg, [rect]) if i % 3 else []
-        leader = ego.x - 20.0 - float(rng.uniform(5.0, 14.0)) * ts if i % 2 else None
-        lo, hi = side_bounds(cfg, [rect], wins, ("yield",) * len(wins), cfg.mpc.inactive_bound)
-        qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(leader), bool(i % 4 == 0))
+    for qp in _random_qps(ctrl, np.random.default_rng(7), 60):
         before = calls["n"]
         a, b = ctrl.solve_qp(qp), plain.solve_qp(qp)
         assert a.feasible == b.feasible and a.fault == b.fault == ""
@@ -406,20 +412,12 @@ def test_two_sided_rows_give_daqp_s_one_sided_answer_to_the_bit(cfg):
     between two equally violated rows, rare, may be broken the other way: other iterations)."""
     import daqp
 
-    from bmpc.control.collision import side_bounds
     from bmpc.control.qp import _affine, _bounds, qp_variant
 
     ctrl = BMPC(cfg)
-    rng = np.random.default_rng(11)
-    ts = np.arange(1, cfg.horizon_steps + 1) * cfg.dt
     one_sided = {}
     compared = 0
-    for i in range(80):
-        ego, rect = random_scenario(cfg, rng)
-        wins = windows(cfg, [rect]) if i % 3 else []
-        leader = ego.x - 20.0 - float(rng.uniform(5.0, 14.0)) * ts if i % 2 else None
-        lo, hi = side_bounds(cfg, [rect], wins, ("yield",) * len(wins), cfg.mpc.inactive_bound)
-        qp = ctrl.qp_input(ego, lo, hi, ctrl.lead_bounds(leader), bool(i % 4 == 0))
+    for qp in _random_qps(ctrl, np.random.default_rng(11), 80):
         fast = ctrl._fast[qp_variant(qp, cfg.mpc.inactive_bound)]
         assert 2 * len(fast._upper) - (fast._lower_of < 0).sum() == fast._GN.shape[0]  # every row once
         mapped = np.empty(len(fast._M_args[3]))
