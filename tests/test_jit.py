@@ -2,6 +2,8 @@
 checked bit for bit against the numpy (or scipy) expressions it replaced, and against its own source
 run by the interpreter (``py_func``), on seeded random inputs."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -125,6 +127,9 @@ def test_theta_is_each_field_at_its_slice():
             for name, sl in data.at.items():
                 want[sl] = getattr(inp, name)
             assert _same(data.theta(inp), want)
+    extra = dataclasses.replace(data, at={**data.at, "speed_limit": slice(0, 1)})  # a field the kernel does not know
+    with pytest.raises(ValueError, match="speed_limit"):
+        extra.theta(inp)
 
 
 def test_the_checks_and_tests_are_numpys():

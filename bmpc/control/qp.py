@@ -138,6 +138,9 @@ class QPData:
     @functools.cached_property
     def _starts(self) -> np.ndarray:
         """Where each field of ``THETA_FIELDS`` starts in theta (-1: not a parameter of this variant)."""
+        unknown = set(self.at) - set(THETA_FIELDS)
+        if unknown:  # a parameter _fill_theta would leave out
+            raise ValueError(f"QPData.at has fields _fill_theta does not fill: {sorted(unknown)}")
         return np.array([self.at[f].start if f in self.at else -1 for f in THETA_FIELDS], dtype=np.int64)
 
 
@@ -282,7 +285,7 @@ class DaqpQP(CompiledQP):
         # first (their order changed), which in 250 B-MPC episodes changed the iteration count of 10
         # steps and no plan
         self._upper, self._lower_of = _two_sided_rows(self._GN)
-        self._A = np.ascontiguousarray(self._GN[self._upper])
+        self._A = self._GN[self._upper]
         self._sense = np.zeros(len(self._upper), dtype=np.intc)
         # The unconstrained optimum y = -H^{-1} f(theta) is affine in theta, and so are its rows' residuals
         # G N y - h(theta) and its z = z_p(theta) + N y: all three (with q(theta), for the cost) in one

@@ -265,8 +265,8 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
 # What a worker does beside its tasks, which every episode of a few hundred ms pays for: Dask's
 # statistical profiler samples the task's thread every 10 ms (on one worker, `bmpc simulate --n 50
 # --workers 1` printed 0.13-0.14 s per episode with it, 0.12 s without), the system monitor samples
-# the process every 500 ms, the event loop's tick
-# runs every 20 ms. Only the dashboard shows what they gather: without it, none or seldom.
+# the process every 500 ms, the event loop's tick runs every 20 ms. Only the dashboard shows what
+# they gather: without it, none or seldom.
 QUIET_CLUSTER = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.system-monitor.interval": "2s",
