@@ -221,7 +221,8 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
 def test_the_embedded_clusters_workers_do_no_background_profiling():
     """Without the dashboard nobody reads Dask's statistical profile: its 10 ms sampling of every
     task (about a tenth of an episode on one worker) is off, the tick slowed; the workers import
-    the episode's modules as the cluster comes up (``WORKER_IMPORTS``), before their first task."""
+    the episode's modules as the cluster comes up (``WORKER_IMPORTS``), before their first task;
+    they keep a closing scheduler's unanswered heartbeat off the terminal (``QuietHeartbeat``)."""
     import dask
 
     from bmpc.sim.runner import dask_client
@@ -234,9 +235,22 @@ def test_the_embedded_clusters_workers_do_no_background_profiling():
 
         return sorted(m for m in ("bmpc.sim.episode", "bmpc.record", "filterpy.kalman") if m in sys.modules)
 
+    def heard():  # the failed heartbeat of a closing cluster is dropped, any other report of the worker kept
+        import logging
+
+        from bmpc.sim.quiet import HEARTBEAT_FAILED
+
+        def record(msg):
+            return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg, None, None)
+
+        log = logging.getLogger("distributed.worker")
+        return bool(log.filter(record(HEARTBEAT_FAILED))), bool(log.filter(record("Compute Failed")))
+
     with dask_client(1, None) as client:
         assert list(client.run(settings).values()) == [(False, "1s")]
         assert list(client.run(imported).values()) == [["bmpc.record", "bmpc.sim.episode", "filterpy.kalman"]]
+        assert list(client.run(heard).values()) == [(False, True)]
+    assert heard() == (True, True)  # the client's own logging is left as it was
     assert dask.config.get("distributed.worker.profile.enabled") is True  # the client's own configuration is left as it was
 
 

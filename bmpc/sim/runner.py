@@ -230,6 +230,8 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
     Workers close themselves when the scheduler (this process) has been gone for DEATH_TIMEOUT s."""
     from distributed import Client
 
+    from bmpc.sim.quiet import QuietHeartbeat
+
     if scheduler is not None:
         try:
             client = Client(scheduler, timeout="5s")
@@ -253,6 +255,7 @@ def dask_client(workers: int, scheduler: str | None, dashboard: bool = False, an
             signal.signal(signal.SIGINT, previous)
     client = Client(cluster)
     try:
+        client.register_plugin(QuietHeartbeat(), name="bmpc-quiet-heartbeat")  # on every worker, a restarted one too
         client.run(_import_episode_modules)  # a worker a nanny restarts later imports them at its first task
         if dashboard and announce is not None:
             announce(f"Dask dashboard: {client.dashboard_link}")
