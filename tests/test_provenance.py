@@ -254,6 +254,36 @@ def test_the_embedded_clusters_workers_do_no_background_profiling():
     assert dask.config.get("distributed.worker.profile.enabled") is True  # the client's own configuration is left as it was
 
 
+def test_a_task_of_several_episodes_writes_each_one_as_a_task_of_one_would(tmp_path, model_file, monkeypatch):
+    """A long run gives each task several episodes (``episodes_per_task``): each is still its own
+    recording, the same as when the episodes run one by one in this process (but for the timings)."""
+    from bmpc.config import Config
+    from bmpc.sim import runner
+
+    cfg, n = Config(), 3
+    monkeypatch.setattr(runner, "TASKS_PER_WORKER_AT_LEAST", 1)  # 3 episodes: one task of 3, as 4 would be in a long run
+    assert runner.episodes_per_task(n, 1) == 3 and runner.episodes_per_task(1000, 2) == runner.EPISODES_PER_TASK
+    runner.simulate(cfg, model_file, tmp_path / "serial", n, 0, controllers=("baseline",), scheduler="synchronous")
+    keys = []
+    with runner.dask_client(1, None) as client:
+        submit = client.submit
+
+        def spy(*args, key, **kwargs):
+            keys.append(key)
+            return submit(*args, key=key, **kwargs)
+
+        monkeypatch.setattr(client, "submit", spy)
+        runner.simulate(cfg, model_file, tmp_path / "tasks", n, 0, controllers=("baseline",), client=client)
+    assert keys == ["episodes-0-baseline-0-3"]
+    serial, tasks = _recordings(tmp_path / "serial"), _recordings(tmp_path / "tasks")
+    assert [p.name for p in serial] == [p.name for p in tasks] == [f"ped-{i:06d}.rrd" for i in range(n)]
+    for a, b in zip(map(record.read, serial), map(record.read, tasks), strict=True):
+        assert (a.meta["index"], a.meta["controller"]) == (b.meta["index"], b.meta["controller"])
+        pd.testing.assert_frame_equal(a.pedestrian, b.pedestrian)
+        pd.testing.assert_frame_equal(a.avs.drop(columns="solve_time_s"), b.avs.drop(columns="solve_time_s"))
+        pd.testing.assert_frame_equal(a.events, b.events)
+
+
 @pytest.mark.slow
 def test_foreign_and_truncated_recordings(tmp_path, run):
     import rerun as rr

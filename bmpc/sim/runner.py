@@ -1,10 +1,11 @@
 """Many episodes in parallel on Dask, one recording per episode, streamed to disk.
 
-Tasks are (controller, index) pairs; both controllers run the same episodes (same seed and index,
-so the same traffic and pedestrian: common random numbers). Each worker process keeps one ``BMPC``
-(on the QP data the client compiled once and shipped) and one gap model's arrays, and returns each finished recording's
-bytes to the client, which writes it atomically, so a remote cluster needs no shared disk. A
-worker that dies mid-episode is replaced by its nanny and the scheduler reruns its episode.
+Episodes are (controller, index) pairs, a few per task (``episodes_per_task``); both controllers
+run the same episodes (same seed and index, so the same traffic and pedestrian: common random
+numbers). Each worker process keeps one ``BMPC`` (on the QP data the client compiled once and
+shipped) and one gap model's arrays, and returns each finished recording's bytes to the client,
+which writes it atomically, so a remote cluster needs no shared disk. A worker that dies
+mid-task is replaced by its nanny and the scheduler reruns the task's episodes.
 
 Layout of a run folder ``DIR``:
 ``DIR/manifest.json`` (config, its hash, seed, n, controllers, package versions, git revision) and
@@ -41,7 +42,14 @@ from bmpc.record import MANIFEST, RECORDINGS, completeness, present, read_manife
 
 MAX_WORKERS = 256
 DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
-IN_FLIGHT_PER_WORKER = 4  # episodes submitted ahead per worker: memory stays flat for any --n
+IN_FLIGHT_PER_WORKER = 4  # tasks submitted ahead per worker: memory stays flat for any --n
+# Episodes per task, at most: each task costs the client (the embedded scheduler runs in it) about
+# 10 ms of CPU beside its results, a tenth of a worker's episode, which on two cores the workers
+# lose (`bmpc simulate --n 250`: the client's CPU 13 -> 6 ms an episode at 4 per task). A run that
+# would give a worker fewer than TASKS_PER_WORKER_AT_LEAST tasks at that size gets smaller ones, so
+# a short run still spreads over every worker (``episodes_per_task``).
+EPISODES_PER_TASK = 4
+TASKS_PER_WORKER_AT_LEAST = 8
 
 
 # -- on the workers ------------------------------------------------------------------------------
@@ -127,6 +135,14 @@ def run_task(
         "record_s": time.perf_counter() - t0,
         "steps": log.control_steps,
     }
+
+
+def run_episodes(
+    cfg_data: dict, model: dict, episodes: list[tuple[str, int]], seed: int, provenance: dict | None = None, compiled: dict | None = None
+) -> list[dict]:
+    """Several episodes ((controller, index) pairs) on a worker, one task: ``run_task``'s results
+    in that order."""
+    return [run_task(cfg_data, model, c, seed, i, provenance, compiled) for c, i in episodes]
 
 
 # -- on the client -------------------------------------------------------------------------------
@@ -312,32 +328,45 @@ def _local_cluster(workers: int, dashboard: bool):
 SYNCHRONOUS = "synchronous"  # simulate(scheduler=...): in this process, no cluster
 
 
-def _submitted(client, cfg_data: dict, model: dict, compiled: dict, todo: Iterator, seed: int, provenance: dict) -> Iterator[dict]:
-    """The episodes of ``todo`` run on ``client``'s workers, as they finish: at most
-    IN_FLIGHT_PER_WORKER per worker in flight (a lazy ``todo`` of any length, flat memory); closed
-    early (an error, Ctrl-C), it cancels what is still in flight."""
+def episodes_per_task(total: int, workers: int) -> int:
+    """Episodes per task for ``total`` episodes on ``workers`` workers: EPISODES_PER_TASK, or fewer
+    so that every worker gets at least TASKS_PER_WORKER_AT_LEAST tasks (1 for a short run)."""
+    return max(1, min(EPISODES_PER_TASK, total // (TASKS_PER_WORKER_AT_LEAST * max(1, workers))))
+
+
+def _submitted(
+    client, cfg_data: dict, model: dict, compiled: dict, todo: Iterator, seed: int, provenance: dict, total: int
+) -> Iterator[dict]:
+    """The episodes of ``todo`` (``total`` of them) run on ``client``'s workers, a few per task
+    (``episodes_per_task``), each result yielded as its task finishes: at most IN_FLIGHT_PER_WORKER
+    tasks per worker in flight (a lazy ``todo`` of any length, flat memory); closed early (an
+    error, Ctrl-C), it cancels what is still in flight (a task's episodes are written together or
+    not at all)."""
     from distributed import as_completed
 
     model_future, compiled_future = client.scatter([model, compiled], broadcast=True)
     live: set = set()  # submitted, not yet handed out
+    workers = max(1, sum(client.nthreads().values()))
+    per_task = episodes_per_task(total, workers)
+    tasks = iter(lambda: list(itertools.islice(todo, per_task)), [])  # lists of (controller, index) until todo runs out
 
-    def submit(c: str, i: int):
-        args = (cfg_data, model_future, c, seed, i, provenance, compiled_future)
-        fut = client.submit(run_task, *args, key=f"episode-{c}-{seed}-{i}", pure=False)
+    def submit(episodes: list[tuple[str, int]]):
+        (c, i), k = episodes[0], len(episodes)
+        args = (cfg_data, model_future, episodes, seed, provenance, compiled_future)
+        fut = client.submit(run_episodes, *args, key=f"episodes-{seed}-{c}-{i}-{k}", pure=False)
         live.add(fut)
         return fut
 
-    window = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
-    in_flight = as_completed([submit(c, i) for c, i in itertools.islice(todo, window)])
+    in_flight = as_completed([submit(t) for t in itertools.islice(tasks, IN_FLIGHT_PER_WORKER * workers)])
     try:
         for fut in in_flight:
-            res = fut.result()
+            results = fut.result()
             live.discard(fut)
             fut.release()
-            following = next(todo, None)
+            following = next(tasks, None)
             if following is not None:
-                in_flight.add(submit(*following))
-            yield res
+                in_flight.add(submit(following))
+            yield from results
     finally:
         for fut in live:
             fut.cancel()
@@ -440,7 +469,7 @@ def simulate(
         tasks = (
             (run_task(cfg_data, model, c, seed, i, provenance, compiled) for c, i in todo)
             if serial
-            else _submitted(client, cfg_data, model, compiled, todo, seed, provenance)
+            else _submitted(client, cfg_data, model, compiled, todo, seed, provenance, total)
         )
         try:
             for res in tasks:
