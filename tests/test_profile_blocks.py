@@ -1,4 +1,4 @@
-"""examples/profile_blocks.py, the script behind docs/speed.md's profile table."""
+"""The scripts behind docs/speed.md's figures: examples/profile_blocks.py, profile_reader.py, client_cpu.py."""
 
 from __future__ import annotations
 
@@ -53,3 +53,20 @@ def test_the_reader_profile_times_each_stage_of_a_reports_worker(model, tmp_path
     assert result.pop("recordings") == 2  # recordings 0 and 2
     assert set(result) == {"Rerun: open, chunks, batches", "conversion", "interaction rows", "decisions"}
     assert all(ms >= 0 for ms in result.values()) and result["Rerun: open, chunks, batches"] > 0 and result["interaction rows"] > 0
+
+
+def test_the_client_cpu_script_splits_a_runs_cpu_between_client_and_workers(model_file, tmp_path):
+    import re
+    import subprocess
+    import sys
+
+    script = SCRIPT.with_name("client_cpu.py")
+    run = [sys.executable, str(script), str(tmp_path / "run"), "1", "--workers", "1", "--model", str(model_file)]
+    proc = subprocess.run(run, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("2 episodes in ") and "on 1 worker(s)" in proc.stdout
+    cpu = {name: float(s) for name, s in re.findall(r"^\s+(client|workers|both)\s+([\d.]+) s CPU", proc.stdout, re.M)}
+    assert cpu["client"] > 0 and cpu["workers"] > 0 and cpu["both"] == pytest.approx(cpu["client"] + cpu["workers"], abs=0.11)
+    assert len(list((tmp_path / "run" / "recordings").rglob("*.rrd"))) == 2
+    again = subprocess.run(run, capture_output=True, text=True, timeout=60)  # an existing folder: refused, nothing touched
+    assert again.returncode == 2 and "already exists" in again.stderr

@@ -45,7 +45,7 @@ DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was kille
 IN_FLIGHT_PER_WORKER = 4  # tasks submitted ahead per worker: memory stays flat for any --n
 # Episodes per task, at most: each task costs the client (the embedded scheduler runs in it) about
 # 10 ms of CPU beside its results, a tenth of a worker's episode, which on two cores the workers
-# lose (`bmpc simulate --n 250`: the client's CPU 13 -> 6 ms an episode at 4 per task). A run that
+# lose (`examples/client_cpu.py OUT 250`: the client's CPU 13 -> 6 ms an episode at 4 a task). A run that
 # would give a worker fewer than TASKS_PER_WORKER_AT_LEAST tasks at that size gets smaller ones, so
 # a short run still spreads over every worker (``episodes_per_task``).
 EPISODES_PER_TASK = 4
