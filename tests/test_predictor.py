@@ -95,13 +95,23 @@ def test_gap_probability_is_held_then_dropped_after_commit_time(cfg, model):
     assert not probs[start + n_commit + 1][2]
 
 
-def test_the_shared_gain_table_filters_as_filterpy_does(cfg):
+@pytest.mark.parametrize("shipped", [False, True])
+def test_the_shared_gain_table_filters_as_filterpy_does(cfg, shipped):
     """The covariances and gains are computed once per configuration; every track's state and
-    covariance equal those of its own filterpy KalmanFilter, step for step, bit for bit."""
+    covariance equal those of its own filterpy KalmanFilter, step for step, bit for bit, past the
+    table's fixed point too. ``shipped``: the table as a simulation's worker has it, made from the
+    arrays another process sent (``gain_table``, ``install_gains``)."""
     from filterpy.kalman import KalmanFilter
 
+    from bmpc.pedestrian import predictor
     from bmpc.pedestrian.predictor import Tracker
 
+    if shipped:
+        data = predictor.gain_table(cfg)
+        predictor._TABLES.clear()
+        predictor.install_gains(data)
+        (table,) = predictor._TABLES.values()
+        assert table.fixed and len(table.K) < 260 and not hasattr(table, "_kf")  # no filterpy behind it
     p, dt = cfg.predictor, cfg.dt
     rng = np.random.default_rng(3)
     for length in (1, 7, 260):  # the second and third tracks reuse and then extend the table
@@ -124,6 +134,29 @@ def test_the_shared_gain_table_filters_as_filterpy_does(cfg):
             np.testing.assert_array_equal(np.r_[pos, vel], kf.x)
             np.testing.assert_array_equal(tracker.P, kf.P)
         assert not tracker.P.flags.writeable  # shared by every track
+
+
+def test_a_gain_table_short_of_its_fixed_point_stays_home_and_grows_with_filterpy(cfg, monkeypatch):
+    """Only a table at its fixed point travels; one whose search stopped short grows as tracks do
+    (filterpy's predict and update), to the same values as a longer search gives. Arrays of the
+    wrong shapes are refused."""
+    from bmpc.pedestrian import predictor
+
+    full = predictor.gain_table(cfg)
+    assert full is not None and full["P"].shape[0] > 20
+    monkeypatch.setattr(predictor, "FIXED_POINT_SEARCH", 10)
+    monkeypatch.setattr(predictor, "_TABLES", {})
+    assert predictor.gain_table(cfg) is None
+    (short,) = predictor._TABLES.values()
+    assert not short.fixed and len(short.K) == 11
+    n = full["P"].shape[0]
+    np.testing.assert_array_equal(short.gain(n - 1), full["K"][-1])
+    np.testing.assert_array_equal(short.covariance(n + 50), full["P"][-1])
+    assert short.fixed
+    with pytest.raises(ValueError, match="wrong shapes"):
+        predictor.install_gains(full | {"K": full["K"][:-1]})
+    with pytest.raises(ValueError, match="short of its fixed point"):
+        predictor._Gains(*short.key).to_arrays()  # searched for 10 observations again
 
 
 @pytest.mark.parametrize("growth", ["along", "isotropic", "drift"])

@@ -218,6 +218,23 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
             assert "8787" not in proc.stderr and "already in use" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
 
 
+# What the client makes for a simulation's workers (``runner._constants``): never imported on a
+# worker (cvxpy compiles the QP, filterpy runs the Kalman gain table).
+CLIENT_ONLY = ("cvxpy", "filterpy")
+
+
+def _loaded():
+    """A function that lists which of the given modules its process has imported; made here, so that
+    Dask ships it by value (a function of this module would make a worker import this module)."""
+
+    def loaded(names) -> list[str]:
+        import sys
+
+        return sorted(m for m in names if m in sys.modules)
+
+    return loaded
+
+
 def test_the_embedded_clusters_workers_do_no_background_profiling():
     """Without the dashboard nobody reads Dask's statistical profile: its 10 ms sampling of every
     task (about a tenth of an episode on one worker) is off, the tick slowed; the workers import
@@ -229,11 +246,6 @@ def test_the_embedded_clusters_workers_do_no_background_profiling():
 
     def settings():
         return dask.config.get("distributed.worker.profile.enabled"), dask.config.get("distributed.admin.tick.interval")
-
-    def imported():  # before any task: the episode's modules were imported as the cluster came up
-        import sys
-
-        return sorted(m for m in ("bmpc.sim.episode", "bmpc.record", "filterpy.kalman") if m in sys.modules)
 
     def heard():  # the failed heartbeat of a closing cluster is dropped, any other report of the worker kept
         import logging
@@ -248,7 +260,9 @@ def test_the_embedded_clusters_workers_do_no_background_profiling():
 
     with dask_client(1, None) as client:
         assert list(client.run(settings).values()) == [(False, "1s")]
-        assert list(client.run(imported).values()) == [["bmpc.record", "bmpc.sim.episode", "filterpy.kalman"]]
+        # before any task: the episode's modules were imported as the cluster came up
+        names = ("bmpc.sim.episode", "bmpc.record", *CLIENT_ONLY)
+        assert list(client.run(_loaded(), names).values()) == [["bmpc.record", "bmpc.sim.episode"]]
         assert list(client.run(heard).values()) == [(False, True)]
     assert heard() == (True, True)  # the client's own logging is left as it was
     assert dask.config.get("distributed.worker.profile.enabled") is True  # the client's own configuration is left as it was
@@ -274,6 +288,8 @@ def test_a_task_of_several_episodes_writes_each_one_as_a_task_of_one_would(tmp_p
 
         monkeypatch.setattr(client, "submit", spy)
         runner.simulate(cfg, model_file, tmp_path / "tasks", n, 0, controllers=("baseline",), client=client)
+        # the worker got the compiled QP and the Kalman gain table from the client: it made neither
+        assert list(client.run(_loaded(), CLIENT_ONLY).values()) == [[]]
     assert keys == ["episodes-0-baseline-0-3"]
     serial, tasks = _recordings(tmp_path / "serial"), _recordings(tmp_path / "tasks")
     assert [p.name for p in serial] == [p.name for p in tasks] == [f"ped-{i:06d}.rrd" for i in range(n)]

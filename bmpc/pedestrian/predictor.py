@@ -58,7 +58,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy import dot
 
 from bmpc.config import Config
@@ -75,11 +74,20 @@ WAIT_X_PREDICTED = -0.25  # [m] where the automaton expects an undecided pedestr
 
 class _Gains:
     """What a constant-velocity Kalman filter computes that does not depend on the data, shared by
-    every pedestrian of one configuration: the filterpy ``KalmanFilter`` run once (on zeros) gives
-    the covariance P_j and the gain K_j after the j-th observation (the same for every track, since
-    P never sees a measurement), and F^(k+1) with the accumulated process noise for the horizon."""
+    every pedestrian of one configuration: the filterpy ``KalmanFilter`` run on zeros gives the
+    covariance P_j and the gain K_j after the j-th observation (the same for every track, since P
+    never sees a measurement), and F^(k+1) with the accumulated process noise for the horizon.
+
+    P_j follows from P_(j-1) alone, so once one repeats to the bit every later one is the same:
+    the table is run to that fixed point (86 observations with the defaults) and ``gain`` and
+    ``covariance`` give its last entry beyond it. A table that reaches it travels as plain arrays
+    (``to_arrays``, ``install_gains``): a simulation's workers get it from the client and never
+    import filterpy (with scipy.stats, about half a second of a worker's start)."""
 
     def __init__(self, dt: float, n: int, measurement_sd: float, process_accel_sd: float) -> None:
+        from filterpy.kalman import KalmanFilter  # only where a table is computed
+
+        self.key = (dt, n, measurement_sd, process_accel_sd)
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
         kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], dtype=float)
@@ -92,7 +100,7 @@ class _Gains:
         self.F, self.H = kf.F, kf.H
         self.P: list[np.ndarray] = [_frozen(kf.P)]  # after the first observation: the prior
         self.K: list[np.ndarray | None] = [None]
-        self.steps = np.arange(1, n + 1) * dt  # time of row k: t + (k+1) dt
+        self.fixed = False  # the last entry is the fixed point
         # F^(k+1) and the accumulated process noise, for the covariance at row k.
         self.Fk = np.stack([np.linalg.matrix_power(kf.F, k + 1) for k in range(n)])
         q_acc, qs = np.zeros((4, 4)), []
@@ -100,16 +108,71 @@ class _Gains:
             q_acc = kf.F @ q_acc @ kf.F.T + kf.Q
             qs.append(q_acc.copy())
         self.Qk = np.stack(qs)
+        self._finish(dt, n)
+        while not self.fixed and len(self.K) <= FIXED_POINT_SEARCH:
+            self._extend()
+
+    def _finish(self, dt: float, n: int) -> None:
+        self.steps = np.arange(1, n + 1) * dt  # time of row k: t + (k+1) dt
         self.FkT = self.Fk.transpose(0, 2, 1)
 
+    def _extend(self) -> None:
+        """One more observation: filterpy's predict and update."""
+        self._kf.predict()
+        self._kf.update(np.zeros(2))
+        P, K = _frozen(self._kf.P), _frozen(self._kf.K)
+        self.fixed = len(self.K) > 1 and np.array_equal(P, self.P[-1]) and np.array_equal(K, self.K[-1])
+        if not self.fixed:
+            self.P.append(P)
+            self.K.append(K)
+
     def gain(self, j: int) -> np.ndarray:
-        """K_j, extending the table with filterpy's predict and update as tracks grow longer."""
-        while len(self.K) <= j:
-            self._kf.predict()
-            self._kf.update(np.zeros(2))
-            self.P.append(_frozen(self._kf.P))
-            self.K.append(_frozen(self._kf.K))
-        return self.K[j]  # type: ignore[return-value]
+        """K_j (j >= 1), extending the table with filterpy as tracks grow longer (short of the fixed point)."""
+        while not self.fixed and len(self.K) <= j:
+            self._extend()
+        return self.K[min(j, len(self.K) - 1)]  # type: ignore[return-value]
+
+    def covariance(self, j: int) -> np.ndarray:
+        """P_j, the state covariance after observation j (j >= 0; as ``gain``, the table grows)."""
+        if j >= 1:
+            self.gain(j)
+        return self.P[min(j, len(self.P) - 1)]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The table as plain arrays, for ``install_gains`` (only a table at its fixed point travels)."""
+        if not self.fixed:
+            raise ValueError("a Kalman gain table short of its fixed point cannot travel (it would need filterpy)")
+        return {
+            "key": np.array(self.key, dtype=float),
+            "F": self.F,
+            "H": self.H,
+            "P": np.stack(self.P),
+            "K": np.stack(self.K[1:]),
+            "Fk": self.Fk,
+            "Qk": self.Qk,
+        }
+
+    @classmethod
+    def from_arrays(cls, data: dict[str, np.ndarray]) -> _Gains:
+        """The inverse of ``to_arrays`` (no filterpy); a ValueError for arrays of the wrong shapes."""
+        key = tuple(float(v) for v in np.asarray(data["key"], dtype=float))
+        dt, n = key[0], int(key[1])
+        P, K = np.asarray(data["P"], dtype=float), np.asarray(data["K"], dtype=float)
+        shapes = {"F": (4, 4), "H": (2, 4), "P": (len(P), 4, 4), "K": (len(P) - 1, 4, 2), "Fk": (n, 4, 4), "Qk": (n, 4, 4)}
+        if len(key) != 4 or len(P) < 2 or any(np.shape(data[k]) != shape for k, shape in shapes.items()):
+            raise ValueError("Kalman gain table arrays of the wrong shapes")
+        out = cls.__new__(cls)
+        out.key = (dt, n, key[2], key[3])
+        out.F, out.H = _frozen(data["F"]), _frozen(data["H"])
+        out.P = [_frozen(p) for p in P]
+        out.K = [None, *(_frozen(k) for k in K)]
+        out.fixed = True
+        out.Fk, out.Qk = _frozen(data["Fk"]), _frozen(data["Qk"])
+        out._finish(dt, n)
+        return out
+
+
+FIXED_POINT_SEARCH = 2000  # observations the table is run for, at most, in search of its fixed point
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -119,9 +182,33 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return out
 
 
-@functools.lru_cache(maxsize=16)
+_TABLES: dict[tuple[float, int, float, float], _Gains] = {}  # by (dt, N, measurement sd, process accel sd)
+
+
 def _gains(dt: float, n: int, measurement_sd: float, process_accel_sd: float) -> _Gains:
-    return _Gains(dt, n, measurement_sd, process_accel_sd)
+    key = (dt, n, measurement_sd, process_accel_sd)
+    table = _TABLES.get(key)
+    if table is None:
+        if len(_TABLES) >= 16:
+            _TABLES.clear()
+        table = _TABLES[key] = _Gains(*key)
+    return table
+
+
+def gain_table(cfg: Config) -> dict[str, np.ndarray] | None:
+    """The Kalman gain table of ``cfg``'s predictor as plain arrays (``install_gains``), or None when
+    it has no fixed point within ``FIXED_POINT_SEARCH`` observations (each process then runs its own)."""
+    p = cfg.predictor
+    table = _gains(cfg.dt, cfg.horizon_steps, p.measurement_sd, p.process_accel_sd)
+    return table.to_arrays() if table.fixed else None
+
+
+def install_gains(data: dict[str, np.ndarray]) -> None:
+    """Use ``gain_table``'s arrays (made in another process) for their configuration in this one."""
+    table = _Gains.from_arrays(data)
+    if len(_TABLES) >= 16:
+        _TABLES.clear()
+    _TABLES[table.key] = table
 
 
 class Tracker:
@@ -140,7 +227,7 @@ class Tracker:
     @property
     def P(self) -> np.ndarray:
         """The state covariance after the latest observation (4 x 4; do not modify)."""
-        return self._g.P[max(self._j, 0)]
+        return self._g.covariance(max(self._j, 0))
 
     def update(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Filter one position; returns the estimated position and velocity.

@@ -3,7 +3,7 @@
 Episodes are (controller, index) pairs, a few per task (``episodes_per_task``); both controllers
 run the same episodes (same seed and index, so the same traffic and pedestrian: common random
 numbers). Each worker process keeps one ``BMPC`` (on the QP data the client compiled once and
-shipped) and one gap model's arrays, and returns each finished recording's bytes to the client,
+shipped, beside the predictor's Kalman gain table) and one gap model's arrays, and returns each finished recording's bytes to the client,
 which writes it atomically, so a remote cluster needs no shared disk. A worker that dies
 mid-task is replaced by its nanny and the scheduler reruns the task's episodes.
 
@@ -57,17 +57,21 @@ TASKS_PER_WORKER_AT_LEAST = 8
 _WORKER_STATE: list[tuple[dict, str, tuple]] = []  # the last run's (configuration's dict, model digest, state)
 
 
-def _worker_state(cfg_data: dict, model: dict, compiled: dict | None):
+def _worker_state(cfg_data: dict, model: dict, constants: dict | None):
     """The configuration, gap model and B-MPC of a worker's tasks, built for the first task of a run
-    and kept while the tasks' configuration and model stay the same (not parsed again per task)."""
+    and kept while the tasks' configuration and model stay the same (not parsed again per task);
+    ``constants`` (``_constants``, from the client) installed."""
     from bmpc.control import BMPC
     from bmpc.pedestrian.gap_probability import GapProbability
+    from bmpc.pedestrian.predictor import install_gains
 
     digest = str(model[MODEL_DIGEST])
     if _WORKER_STATE and _WORKER_STATE[0][1] == digest and _WORKER_STATE[0][0] == cfg_data:
         return _WORKER_STATE[0][2]
     cfg = from_dict(cfg_data)
-    state = (cfg, GapProbability.from_arrays(model), BMPC(cfg, compiled=compiled))
+    if constants is not None and constants["kalman"] is not None:
+        install_gains(constants["kalman"])
+    state = (cfg, GapProbability.from_arrays(model), BMPC(cfg, compiled=None if constants is None else constants["qp"]))
     _WORKER_STATE[:] = [(cfg_data, digest, state)]
     # What the worker holds from now on (its imports, Dask's state, this state) lives as long as the
     # worker: out of the cyclic collector's sight, so that its full collections during the episodes
@@ -79,10 +83,14 @@ def _worker_state(cfg_data: dict, model: dict, compiled: dict | None):
 MODEL_DIGEST = "sha256"  # the model file's, beside its arrays in what the workers get
 
 
-def _compile_variants(cfg: Config) -> dict:
+def _constants(cfg: Config) -> dict:
+    """What the client computes once for its workers: the B-MPC's QP compiled (``"qp"``:
+    ``compile_variants``) and the predictor's Kalman gain table (``"kalman"``: ``gain_table``). A
+    worker then imports neither cvxpy nor filterpy."""
     from bmpc.control.model import compile_variants
+    from bmpc.pedestrian.predictor import gain_table
 
-    return compile_variants(cfg)
+    return {"qp": compile_variants(cfg), "kalman": gain_table(cfg)}
 
 
 def worker_model(model_path: Path) -> dict:
@@ -108,18 +116,18 @@ def worker_model(model_path: Path) -> dict:
 
 
 def run_task(
-    cfg_data: dict, model: dict, controller: str, seed: int, index: int, provenance: dict | None = None, compiled: dict | None = None
+    cfg_data: dict, model: dict, controller: str, seed: int, index: int, provenance: dict | None = None, constants: dict | None = None
 ) -> dict:
     """One episode on a worker: its recording's bytes and a few numbers for the progress bar.
 
     ``model``: ``worker_model``'s dict. ``provenance`` (model sha256, git revision, dirty flag)
-    goes into the recording's metadata. ``compiled``: the B-MPC's QP compiled on the client
-    (``bmpc.control.model.compile_variants``), so that a worker neither compiles it nor imports
-    cvxpy; None: compiled here."""
+    goes into the recording's metadata. ``constants``: ``_constants`` of the configuration, made on
+    the client, so that a worker neither compiles the QP nor imports cvxpy or filterpy; None: made
+    here."""
     from bmpc import record
     from bmpc.sim.episode import run_episode
 
-    cfg, gap_model, bmpc = _worker_state(cfg_data, model, compiled)
+    cfg, gap_model, bmpc = _worker_state(cfg_data, model, constants)
     log = run_episode(cfg, gap_model, controller, seed, index, bmpc)
     log.meta.update(provenance or {})
     t0 = time.perf_counter()
@@ -138,11 +146,11 @@ def run_task(
 
 
 def run_episodes(
-    cfg_data: dict, model: dict, episodes: list[tuple[str, int]], seed: int, provenance: dict | None = None, compiled: dict | None = None
+    cfg_data: dict, model: dict, episodes: list[tuple[str, int]], seed: int, provenance: dict | None = None, constants: dict | None = None
 ) -> list[dict]:
     """Several episodes ((controller, index) pairs) on a worker, one task: ``run_task``'s results
     in that order."""
-    return [run_task(cfg_data, model, c, seed, i, provenance, compiled) for c, i in episodes]
+    return [run_task(cfg_data, model, c, seed, i, provenance, constants) for c, i in episodes]
 
 
 # -- on the client -------------------------------------------------------------------------------
@@ -335,7 +343,7 @@ def episodes_per_task(total: int, workers: int) -> int:
 
 
 def _submitted(
-    client, cfg_data: dict, model: dict, compiled: dict, todo: Iterator, seed: int, provenance: dict, total: int
+    client, cfg_data: dict, model: dict, constants: dict, todo: Iterator, seed: int, provenance: dict, total: int
 ) -> Iterator[dict]:
     """The episodes of ``todo`` (``total`` of them) run on ``client``'s workers, a few per task
     (``episodes_per_task``), each result yielded as its task finishes: at most IN_FLIGHT_PER_WORKER
@@ -344,7 +352,7 @@ def _submitted(
     not at all)."""
     from distributed import as_completed
 
-    model_future, compiled_future = client.scatter([model, compiled], broadcast=True)
+    model_future, constants_future = client.scatter([model, constants], broadcast=True)
     live: set = set()  # submitted, not yet handed out
     workers = max(1, sum(client.nthreads().values()))
     per_task = episodes_per_task(total, workers)
@@ -352,7 +360,7 @@ def _submitted(
 
     def submit(episodes: list[tuple[str, int]]):
         (c, i), k = episodes[0], len(episodes)
-        args = (cfg_data, model_future, episodes, seed, provenance, compiled_future)
+        args = (cfg_data, model_future, episodes, seed, provenance, constants_future)
         fut = client.submit(run_episodes, *args, key=f"episodes-{seed}-{c}-{i}-{k}", pure=False)
         live.add(fut)
         return fut
@@ -423,16 +431,17 @@ def simulate(
     run_dir = Path(run_dir)
     stats = RunStats()
     t0 = time.perf_counter()
-    # The B-MPC's QP compiled once, here, in a thread while the cluster starts (this process mostly
-    # waits for the workers then); the workers get the arrays and neither compile nor import cvxpy.
+    # The B-MPC's QP compiled once, and the Kalman gain table run once, here, in a thread while the
+    # cluster starts (this process mostly waits for the workers then); the workers get the arrays and
+    # import neither cvxpy nor filterpy.
     compiling = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile-qp")
-    compiled_later = compiling.submit(_compile_variants, cfg)
+    constants_later = compiling.submit(_constants, cfg)
     compiling.shutdown(wait=False)
     with (
         folder_lock(run_dir),
         contextlib.nullcontext(client) if client is not None or serial else dask_client(workers, scheduler, dashboard, announce) as client,
     ):
-        compiled = compiled_later.result()
+        constants = constants_later.result()
         done_before = {c: present(run_dir, c, n) for c in controllers}
         total = n * len(controllers) - sum(len(v) for v in done_before.values())
         todo = ((c, i) for i in range(n) for c in controllers if i not in done_before[c])  # lazily: --n may be huge
@@ -467,9 +476,9 @@ def simulate(
         write_bytes_atomic(run_dir / MANIFEST, json.dumps(manifest, indent=2).encode())
         cfg_data = to_dict(cfg)
         tasks = (
-            (run_task(cfg_data, model, c, seed, i, provenance, compiled) for c, i in todo)
+            (run_task(cfg_data, model, c, seed, i, provenance, constants) for c, i in todo)
             if serial
-            else _submitted(client, cfg_data, model, compiled, todo, seed, provenance, total)
+            else _submitted(client, cfg_data, model, constants, todo, seed, provenance, total)
         )
         try:
             for res in tasks:
