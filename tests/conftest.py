@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,19 @@ import pytest
 from bmpc.config import Config
 from bmpc.pedestrian.gap_model import GapModel, save_model, train
 from bmpc.pedestrian.synth import synthesize
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_dir(tmp_path_factory):
+    """The compiled constants a simulation keeps (``bmpc.sim.constants``) go to a folder of the
+    session's, not the user's cache (the commands the tests run inherit it)."""
+    before = os.environ.get("BMPC_CACHE_DIR")
+    os.environ["BMPC_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
+    yield
+    if before is None:
+        os.environ.pop("BMPC_CACHE_DIR", None)
+    else:
+        os.environ["BMPC_CACHE_DIR"] = before
 
 
 @pytest.fixture(scope="session")

@@ -84,13 +84,12 @@ MODEL_DIGEST = "sha256"  # the model file's, beside its arrays in what the worke
 
 
 def _constants(cfg: Config) -> dict:
-    """What the client computes once for its workers: the B-MPC's QP compiled (``"qp"``:
-    ``compile_variants``) and the predictor's Kalman gain table (``"kalman"``: ``gain_table``). A
-    worker then imports neither cvxpy nor filterpy."""
-    from bmpc.control.model import compile_variants
-    from bmpc.pedestrian.predictor import gain_table
+    """What the client gives its workers, made once per configuration and kept on disk
+    (``bmpc.sim.constants``): the B-MPC's QP compiled (``"qp"``) and the predictor's Kalman gain
+    table (``"kalman"``). A worker then imports neither cvxpy nor filterpy."""
+    from bmpc.sim.constants import worker_constants
 
-    return {"qp": compile_variants(cfg), "kalman": gain_table(cfg)}
+    return worker_constants(cfg)
 
 
 def worker_model(model_path: Path) -> dict:
