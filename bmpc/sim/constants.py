@@ -18,6 +18,7 @@ import hashlib
 import io
 import json
 import os
+import tempfile
 import zipfile
 from importlib import metadata
 from pathlib import Path
@@ -32,11 +33,17 @@ SOURCES = ("control/model.py", "control/qp.py", "pedestrian/predictor.py", "conf
 
 
 def cache_dir() -> Path:
-    """``$BMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/bmpc``, else ``~/.cache/bmpc``."""
+    """``$BMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/bmpc``, else ``~/.cache/bmpc`` (with no home to
+    be found, a folder of the system's temporary directory)."""
     given = os.environ.get("BMPC_CACHE_DIR")
     if given:
         return Path(given)
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = Path.home() / ".cache"
+        except RuntimeError:  # no HOME and no passwd entry
+            base = Path(tempfile.gettempdir())
     return Path(base) / "bmpc"
 
 
@@ -47,9 +54,17 @@ def cache_key(cfg: Config) -> str:
         "format": FORMAT,
         "config": config_hash(cfg),
         "versions": {name: _version(name) for name in LIBRARIES},
-        "sources": {name: hashlib.sha256((root / name).read_bytes()).hexdigest() for name in SOURCES},
+        "sources": {name: _digest(root / name) for name in SOURCES},
     }
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def _digest(path: Path) -> str:
+    """The sha256 of a source file (an install without its sources: the package's version instead)."""
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return f"bmpc {_version('bmpc')}"
 
 
 def _version(name: str) -> str:
