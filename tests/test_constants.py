@@ -72,6 +72,15 @@ def test_a_damaged_or_foreign_cache_file_is_made_again(cache):
         assert _same(good["kalman"], again["kalman"]) and constants._read(path, cfg) is not None
 
 
+def test_the_cache_keeps_its_newest_files(cache, monkeypatch):
+    monkeypatch.setattr(constants, "KEEP", 2)
+    base = Config()
+    for dt in (0.1, 0.05, 0.2):
+        constants.worker_constants(dataclasses.replace(base, dt=dt))
+    kept = {p.name for p in (cache / "constants").glob("*.npz")}
+    assert kept == {constants.cache_path(dataclasses.replace(base, dt=dt)).name for dt in (0.05, 0.2)}
+
+
 def test_the_key_follows_the_configuration_the_libraries_and_the_code(monkeypatch):
     cfg = Config()
     key = constants.cache_key(cfg)

@@ -9,11 +9,13 @@ shorter with them at hand. So they are kept as plain arrays (an ``.npz``, no pic
 folder (``cache_dir``), under a key of everything they are made from: the configuration's hash,
 the versions of cvxpy, numpy, scipy, filterpy and clarabel, and the source of the modules that
 make them. A file that does not read back whole (cut short, foreign, another format) is made
-again and replaced; one that cannot be written leaves the run as it was (made, not kept).
+again and replaced; one that cannot be written leaves the run as it was (made, not kept). The
+``KEEP`` files used last are kept.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -180,6 +182,8 @@ def _read(path: Path, cfg: Config) -> dict | None:
             _Gains.from_arrays(constants["kalman"])  # its shapes checked
     except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile, json.JSONDecodeError):
         return None  # cut short, foreign, of another format: made again
+    with contextlib.suppress(OSError):
+        os.utime(path)  # used: the newest files are the ones kept
     return constants
 
 
@@ -192,5 +196,11 @@ def _write(path: Path, constants: dict) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(path, buffer.getvalue())
+        kept = sorted(path.parent.glob("*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for old in kept[KEEP:]:  # each configuration, code or library version makes a file (about 2 MB)
+            old.unlink(missing_ok=True)
     except (OSError, InputError):  # a read-only or full disk: the run goes on without keeping them
         pass
+
+
+KEEP = 16  # files kept in the cache folder, the newest
