@@ -94,6 +94,28 @@ def test_the_key_follows_the_configuration_the_libraries_and_the_code(monkeypatc
     assert constants.cache_key(cfg) != key
 
 
+def test_where_the_cache_folder_is(tmp_path, monkeypatch):
+    """``$BMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/bmpc``, else ``~/.cache/bmpc``; with no home to
+    be found, the system's temporary folder."""
+    import tempfile
+    from pathlib import Path
+
+    monkeypatch.setenv("BMPC_CACHE_DIR", str(tmp_path / "mine"))
+    assert constants.cache_dir() == tmp_path / "mine"
+    monkeypatch.delenv("BMPC_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert constants.cache_dir() == tmp_path / "xdg" / "bmpc"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert constants.cache_dir() == tmp_path / "home" / ".cache" / "bmpc"
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    assert constants.cache_dir() == Path(tempfile.gettempdir()) / "bmpc"
+
+
 def test_a_cache_that_cannot_be_written_leaves_the_run_as_it_was(tmp_path, monkeypatch):
     blocker = tmp_path / "a file"
     blocker.write_text("in the way")
