@@ -128,7 +128,8 @@ def test_a_cache_that_cannot_be_written_leaves_the_run_as_it_was(tmp_path, monke
 def test_with_the_constants_kept_the_client_imports_neither_cvxpy_nor_filterpy(cache):
     constants.worker_constants(Config())
     code = (
-        "import sys; from bmpc.config import Config; from bmpc.sim.runner import _constants; _constants(Config()); "
+        "import sys; import bmpc.sim.runner; from bmpc.config import Config; from bmpc.sim.constants import worker_constants; "
+        "worker_constants(Config()); "
         "print(sorted(m for m in ('cvxpy', 'filterpy') if m in sys.modules))"
     )
     env = os.environ | {"BMPC_CACHE_DIR": str(cache)}

@@ -96,7 +96,7 @@ def test_gap_probability_is_held_then_dropped_after_commit_time(cfg, model):
 
 
 @pytest.mark.parametrize("shipped", [False, True])
-def test_the_shared_gain_table_filters_as_filterpy_does(cfg, shipped):
+def test_the_shared_gain_table_filters_as_filterpy_does(cfg, shipped, monkeypatch):
     """The covariances and gains are computed once per configuration; every track's state and
     covariance equal those of its own filterpy KalmanFilter, step for step, bit for bit, past the
     table's fixed point too. ``shipped``: the table as a simulation's worker has it, made from the
@@ -108,7 +108,7 @@ def test_the_shared_gain_table_filters_as_filterpy_does(cfg, shipped):
 
     if shipped:
         data = predictor.gain_table(cfg)
-        predictor._TABLES.clear()
+        monkeypatch.setattr(predictor, "_TABLES", {})  # this test's own tables: the others keep theirs
         predictor.install_gains(data)
         (table,) = predictor._TABLES.values()
         assert table.fixed and len(table.K) < 260 and not hasattr(table, "_kf")  # no filterpy behind it

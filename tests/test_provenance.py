@@ -218,7 +218,7 @@ def test_an_empty_folder_resumes_and_dask_stays_quiet(tmp_path, model_file):
             assert "8787" not in proc.stderr and "already in use" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
 
 
-# What the client makes for a simulation's workers (``runner._constants``): never imported on a
+# What the client makes for a simulation's workers (``bmpc.sim.constants.worker_constants``): never imported on a
 # worker (cvxpy compiles the QP, filterpy runs the Kalman gain table).
 CLIENT_ONLY = ("cvxpy", "filterpy")
 

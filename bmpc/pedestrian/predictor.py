@@ -188,10 +188,14 @@ _TABLES: dict[tuple[float, int, float, float], _Gains] = {}  # by (dt, N, measur
 def _gains(dt: float, n: int, measurement_sd: float, process_accel_sd: float) -> _Gains:
     key = (dt, n, measurement_sd, process_accel_sd)
     table = _TABLES.get(key)
-    if table is None:
-        if len(_TABLES) >= 16:
-            _TABLES.clear()
-        table = _TABLES[key] = _Gains(*key)
+    return table if table is not None else _stored(_Gains(*key))
+
+
+def _stored(table: _Gains) -> _Gains:
+    """``table`` in ``_TABLES`` under its key (a few dozen configurations at most: cleared past 16)."""
+    if len(_TABLES) >= 16:
+        _TABLES.clear()
+    _TABLES[table.key] = table
     return table
 
 
@@ -205,10 +209,7 @@ def gain_table(cfg: Config) -> dict[str, np.ndarray] | None:
 
 def install_gains(data: dict[str, np.ndarray]) -> None:
     """Use ``gain_table``'s arrays (made in another process) for their configuration in this one."""
-    table = _Gains.from_arrays(data)
-    if len(_TABLES) >= 16:
-        _TABLES.clear()
-    _TABLES[table.key] = table
+    _stored(_Gains.from_arrays(data))
 
 
 class Tracker:

@@ -39,6 +39,7 @@ from bmpc.controllers import CONTROLLERS, check
 from bmpc.errors import InputError
 from bmpc.io import folder_lock, write_bytes_atomic
 from bmpc.record import MANIFEST, RECORDINGS, completeness, present, read_manifest, recording_path
+from bmpc.sim.constants import worker_constants
 
 MAX_WORKERS = 256
 DEATH_TIMEOUT = 10  # [s] a worker whose scheduler is gone (the client was killed) closes itself
@@ -60,7 +61,7 @@ _WORKER_STATE: list[tuple[dict, str, tuple]] = []  # the last run's (configurati
 def _worker_state(cfg_data: dict, model: dict, constants: dict | None):
     """The configuration, gap model and B-MPC of a worker's tasks, built for the first task of a run
     and kept while the tasks' configuration and model stay the same (not parsed again per task);
-    ``constants`` (``_constants``, from the client) installed."""
+    ``constants`` (``bmpc.sim.constants.worker_constants``, from the client) installed."""
     from bmpc.control import BMPC
     from bmpc.pedestrian.gap_probability import GapProbability
     from bmpc.pedestrian.predictor import install_gains
@@ -81,15 +82,6 @@ def _worker_state(cfg_data: dict, model: dict, constants: dict | None):
 
 
 MODEL_DIGEST = "sha256"  # the model file's, beside its arrays in what the workers get
-
-
-def _constants(cfg: Config) -> dict:
-    """What the client gives its workers, made once per configuration and kept on disk
-    (``bmpc.sim.constants``): the B-MPC's QP compiled (``"qp"``) and the predictor's Kalman gain
-    table (``"kalman"``). A worker then imports neither cvxpy nor filterpy."""
-    from bmpc.sim.constants import worker_constants
-
-    return worker_constants(cfg)
 
 
 def worker_model(model_path: Path) -> dict:
@@ -120,7 +112,7 @@ def run_task(
     """One episode on a worker: its recording's bytes and a few numbers for the progress bar.
 
     ``model``: ``worker_model``'s dict. ``provenance`` (model sha256, git revision, dirty flag)
-    goes into the recording's metadata. ``constants``: ``_constants`` of the configuration, made on
+    goes into the recording's metadata. ``constants``: ``worker_constants`` of the configuration, made on
     the client, so that a worker neither compiles the QP nor imports cvxpy or filterpy; None: made
     here."""
     from bmpc import record
@@ -434,7 +426,7 @@ def simulate(
     # cluster starts (this process mostly waits for the workers then); the workers get the arrays and
     # import neither cvxpy nor filterpy.
     compiling = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="compile-qp")
-    constants_later = compiling.submit(_constants, cfg)
+    constants_later = compiling.submit(worker_constants, cfg)
     compiling.shutdown(wait=False)
     with (
         folder_lock(run_dir),
