@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import pytest
 
@@ -288,6 +290,29 @@ def test_windows_of_one_crosswalk_share_a_side_exactly(cfg):
     assert len(merge(cfg, apart, windows(cfg, apart), 2)) == 1  # over the limit: joined, conservatively
 
 
+def test_windows_sharing_a_side_are_found_on_their_common_rows(cfg):
+    """``must_share_side`` on the windows of random rectangles (runs of rows, as ``windows`` makes
+    them) answers as the same test on the rows both windows hold, found by numpy's intersection."""
+    from bmpc.control.collision import must_share_side
+
+    rng = np.random.default_rng(2)
+    r2 = 2 * (cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty)
+    shared = 0
+    for _ in range(150):
+        obs = [crossing_rect(cfg, float(rng.uniform(-8, 4)), float(rng.uniform(-6, -3)), float(rng.uniform(0.8, 1.6))) for _ in range(3)]
+        wins = windows(cfg, obs)
+        for a, b in itertools.combinations(wins, 2):
+            want = False
+            for i, rows_i in a.parts:
+                for j, rows_j in b.parts:
+                    common = np.intersect1d(rows_i, rows_j)
+                    ri, rj = obs[i][common], obs[j][common]
+                    want |= bool(((rj[:, 1] + r2 > ri[:, 0]) & (ri[:, 1] + r2 > rj[:, 0])).any())
+            assert must_share_side(cfg, obs, a, b) == want
+            shared += want
+    assert shared >= 10
+
+
 @pytest.mark.slow
 def test_mixed_integer_agrees_with_side_fixed(cfg, ctrl):
     """>= 30 scenarios with one unbroken window, >= 10 with both sides feasible, costs > 1 % apart."""
@@ -446,3 +471,48 @@ def test_two_sided_rows_give_daqp_s_one_sided_answer_to_the_bit(cfg):
         assert np.array_equal(np.asarray(y), np.asarray(y_ref))
         compared += 1
     assert compared >= 10
+
+
+def test_a_qp_that_cannot_beat_the_best_stops_early_one_that_can_is_solved_to_its_end(cfg):
+    """``DaqpQP.solve(qp, beat)``: with ``beat`` above the QP's optimum the answer is the one without
+    a bound, to the bit; with ``beat`` below it, DAQP stops ("NotBetter", infeasible), in fewer
+    iterations for some QPs and never in more."""
+    ctrl = BMPC(cfg)
+    solved = cut_short = 0
+    for qp in _random_qps(ctrl, np.random.default_rng(3), 80):
+        ref = ctrl.solve_qp(qp)
+        if not ref.feasible or ref.iterations <= 1:  # infeasible, or the unconstrained optimum (DAQP not called)
+            continue
+        above = ctrl.solve_qp(qp, ref.cost + 1e-6 * max(1.0, abs(ref.cost)))
+        assert above.feasible and above.iterations == ref.iterations and above.cost == ref.cost
+        for got, want in ((above.x, ref.x), (above.v, ref.v), (above.a, ref.a)):
+            assert np.array_equal(got, want)
+        below = ctrl.solve_qp(qp, ref.cost - 1e-3 * max(1.0, abs(ref.cost)))
+        assert not below.feasible and below.status == "NotBetter" and below.fault == ""
+        assert below.iterations <= ref.iterations
+        cut_short += below.iterations < ref.iterations
+        solved += 1
+    assert solved >= 10 and cut_short >= 3
+
+
+def test_plans_with_the_cost_bound_equal_plans_without_it(cfg):
+    """``BMPC`` passes each QP the best cost found so far: the plans, with two obstacles and up to
+    four side combinations, are those of a search that solves every QP to its end, bit for bit."""
+    import math
+
+    ctrl = BMPC(cfg)
+    plain = BMPC(cfg, compiled={v: f.data for v, f in ctrl._fast.items()})
+    plain.solve_qp = lambda qp, beat=math.inf: BMPC.solve_qp(plain, qp)  # every QP solved to its end
+    rng = np.random.default_rng(5)
+    two_solved = fewer = 0
+    for _ in range(300):
+        ego, rect = random_scenario(cfg, rng)
+        obs = [rect, crossing_rect(cfg, float(rng.uniform(-10, -5)), float(rng.uniform(-6, -3)), 1.2)]
+        got, want = ctrl.plan(ego, obs), plain.plan(ego, obs)
+        assert (got.status, got.sides, got.state, got.cost, got.qps) == (want.status, want.sides, want.state, want.cost, want.qps)
+        for a, b in ((got.x, want.x), (got.v, want.v), (got.a, want.a)):
+            assert np.array_equal(a, b)
+        assert got.iterations <= want.iterations
+        two_solved += want.qps >= 2
+        fewer += got.iterations < want.iterations
+    assert two_solved >= 10 and fewer >= 1

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
+import math
 import time
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
@@ -114,9 +115,10 @@ class BMPC:
     def qp_input(self, ego: EgoState, lo: np.ndarray, hi: np.ndarray, lead: np.ndarray, hard: bool) -> QPInput:
         return QPInput(ego.x, ego.v, ego.a, self.target(ego.x), lo, hi, lead, hard)
 
-    def solve_qp(self, qp: QPInput) -> QPResult:
-        """Solve one side-fixed QP on the fast path."""
-        return self._fast[qp_variant(qp, self.config.mpc.inactive_bound)].solve(qp)
+    def solve_qp(self, qp: QPInput, beat: float = math.inf) -> QPResult:
+        """Solve one side-fixed QP on the fast path. ``beat``: the lowest cost found so far; a QP
+        that provably cannot cost less may stop early and come back infeasible (``DaqpQP.solve``)."""
+        return self._fast[qp_variant(qp, self.config.mpc.inactive_bound)].solve(qp, beat)
 
     def _fallback(self, ego: EgoState, n_obs: int, reason: str, t0: float, iterations: int, qps: int, counts=(0, 0)) -> Plan:
         cfg = self.config
@@ -232,7 +234,7 @@ class BMPC:
         best_sides: tuple[str, ...] = ()
         iterations = qps = 0
         for sides, qp in self.side_candidates(ego, obs, wins, lead_lo, hard, on_course):
-            res = self.solve_qp(qp)
+            res = self.solve_qp(qp, best.cost if best is not None else math.inf)
             iterations += res.iterations
             qps += 1
             if res.fault:

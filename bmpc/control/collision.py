@@ -57,7 +57,8 @@ from bmpc.jit import kernel
 
 @dataclass(frozen=True)
 class Window:
-    """One side choice: the active rows of one or more obstacles (``parts``: (obstacle, rows))."""
+    """One side choice: the active rows of one or more obstacles (``parts``: (obstacle, rows), each
+    ``rows`` one run of consecutive rows, as ``windows`` makes them)."""
 
     parts: tuple[tuple[int, np.ndarray], ...]
 
@@ -182,10 +183,10 @@ def must_share_side(cfg: Config, obstacles: list[np.ndarray], a: Window, b: Wind
     r2 = 2 * (cfg.vehicle.length / 2 + cfg.vehicle.dx_uncertainty)
     for i, rows_i in a.parts:
         for j, rows_j in b.parts:
-            common = np.intersect1d(rows_i, rows_j, assume_unique=True)
-            if len(common) == 0:
+            start, stop = max(int(rows_i[0]), int(rows_j[0])), min(int(rows_i[-1]), int(rows_j[-1])) + 1  # two runs' common rows
+            if start >= stop:
                 continue
-            ri, rj = obstacles[i][common], obstacles[j][common]
+            ri, rj = obstacles[i][start:stop], obstacles[j][start:stop]
             if ((rj[:, 1] + r2 > ri[:, 0]) & (ri[:, 1] + r2 > rj[:, 0])).any():
                 return True
     return False

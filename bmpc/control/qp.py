@@ -87,6 +87,7 @@ class QPResult(NamedTuple):
 
 # DAQP's exit flags other than 1 (solved) and -1 (infeasible): faults.
 DAQP_FLAGS = {-2: "cycling", -3: "unbounded", -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial working set"}
+DAQP_INF = 1e30  # DAQP's infinity: its default fval_bound (no bound)
 # Clarabel statuses that mean "no plan exists within these bounds"; every other non-solved status is a fault.
 INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible", "DualInfeasible", "AlmostDualInfeasible")
 
@@ -214,7 +215,8 @@ class ClarabelQP(CompiledQP):
             cones.append(clarabel.NonnegativeConeT(self.data.n_ineq))
         return cones
 
-    def solve(self, qp: QPInput) -> QPResult:
+    def solve(self, qp: QPInput, beat: float = math.inf) -> QPResult:
+        """``beat`` is not used: an interior-point method has no bound to stop at (``DaqpQP.solve``)."""
         theta, data = self.theta(qp), self.data
         q = data.q0 + data.Q @ theta
         b = data.b0 + data.B @ theta
@@ -305,9 +307,31 @@ class DaqpQP(CompiledQP):
         settings = self._solver.settings
         settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
         self._solver.settings = settings
+        self._bound = DAQP_INF  # the fval_bound set in DAQP's settings
+        self._chol_inv = c_inv  # L^{-1}, H = L L' (``_fval_bound``)
         self._ready = False
 
-    def solve(self, qp: QPInput) -> QPResult:
+    def _fval_bound(self, qp: QPInput, theta: np.ndarray, f: np.ndarray, zp: np.ndarray, q: np.ndarray, beat: float) -> float:
+        """DAQP's ``fval_bound`` for a QP whose cost must be below ``beat``. DAQP's objective is
+        1/2 |u|^2 with u = L'y + L^{-1} f, that is 1/2 y'Hy + f'y + 1/2 |L^{-1} f|^2; the cost J is
+        that objective in y plus 1/2 z_p'P z_p + q'z_p (z = z_p + N y) and the constants of
+        ``result``. The margin, 1e-9 of the terms' sizes, is far above their rounding (about 1e-16
+        of them), so a QP that could beat ``beat`` is never cut short."""
+        data, n = self.data, self.cfg.horizon_steps
+        v = self._chol_inv @ f
+        half_vv = 0.5 * float(v @ v)
+        at_zp = 0.5 * float(zp @ csr_times(self._Psp, zp)) + float(q @ zp)
+        const = data.d0 + float(data.D @ theta) + objective_constant(data.weights, n, self.cfg.vehicle.v_ref, qp)
+        terms = abs(beat) + abs(const) + abs(at_zp) + half_vv + 1.0
+        return beat - const - at_zp + half_vv + 1e-9 * terms
+
+    def solve(self, qp: QPInput, beat: float = math.inf) -> QPResult:
+        """``beat``: the cost of the best plan found so far (inf: none). Where DAQP runs, it stops
+        as soon as its objective, which never decreases from one iteration to the next and bounds
+        the optimum from below, is above ``beat`` plus a relative 1e-9 (``_fval_bound``): this QP
+        cannot have the lower cost then, and it is returned infeasible (status "NotBetter").
+        A QP whose optimum is below ``beat``, or within that margin of it, is solved to its end,
+        so the cheapest feasible QP of a step comes out as without the bound."""
         theta = self.theta(qp)
         if self.free is not None:
             mapped, pz = np.empty(len(self.free[3])), np.empty(len(self._zp0))
@@ -326,6 +350,11 @@ class DaqpQP(CompiledQP):
                     raise RuntimeError(f"setup exit flag {flag}")
                 self._ready = True
             _bounds(h, self._upper, self._lower_of, upper, lower)
+            bound = self._fval_bound(qp, theta, f, zp, q, beat) if beat < math.inf else DAQP_INF
+            if bound != self._bound:  # a settings write only when it changes (inf for most QPs)
+                settings = self._solver.settings
+                settings["fval_bound"] = self._bound = bound
+                self._solver.settings = settings
             # a cold start each time: DAQP 0.11 warm-started from the previous working set can call a
             # primal-infeasible QP solved (seen in the tests), so the working set is cleared
             self._solver.update(f=f, bupper=upper, blower=lower, sense=self._sense)
@@ -335,7 +364,7 @@ class DaqpQP(CompiledQP):
             return infeasible(self.cfg, "error", 0, f"DAQP raised {type(exc).__name__}: {exc}")
         iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if exitflag == -1:
-            return infeasible(self.cfg, "PrimalInfeasible", iters)
+            return infeasible(self.cfg, "PrimalInfeasible" if self._bound == DAQP_INF else "NotBetter", iters)
         if exitflag < 1:
             self._ready = False  # start the next solve from a fresh workspace
             why = DAQP_FLAGS.get(int(exitflag), "unknown")
