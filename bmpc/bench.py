@@ -14,12 +14,21 @@ row active), ``active`` (at least one active, solved within the comfortable limi
 - ``bmpc_mixed_integer``: ``BMPC(mode="mixed-integer")`` on a seeded sample per class;
 - ``baseline``: ``BaselineFSM.plan`` with the pedestrian estimates.
 
+The side-fixed plan and the baseline replay a class's steps ``passes`` times (default 3), one pass
+over all of them after the other, and a step's time is its fastest pass: what the step costs,
+without the moments the machine is slower (``timeit`` takes the best of its repeats for the same
+reason). That takes out short slow spells only: a slow spell longer than the passes (this
+two-core VM has had them last minutes) slows every pass. The first pass alone, one time per step
+as a simulation sees it, is kept beside it (``first_pass_*``). The floor is solved in one pass,
+and ``ratio_to_floor`` sets it against side-fixed's first pass.
+
 The mode rule in force (``predictor.mode_rule``; ``--set`` to compare) decides how many modes, and
 so windows, each step has; the scenario records it with the most windows and side combinations seen.
 
 JSON (``--out``, default ``runs/bench.json``): ``{"scenario": {...}, "blocks": {block: {class:
-{"n", "median_ms", "p95_ms", "p99_ms", "qps_per_step"}}}, "ratio_to_floor": {class: median
-side-fixed / median floor}, "targets": {name: {"value", "limit", "met"}}}``.
+{"n", "median_ms", "p95_ms", "p99_ms", "qps_per_step"}}} (side-fixed also "first_pass_median_ms",
+"first_pass_p99_ms"), "passes", "ratio_to_floor": {class: median
+side-fixed (first pass) / median floor}, "targets": {name: {"value", "limit", "met"}}}``.
 """
 
 from __future__ import annotations
@@ -86,7 +95,14 @@ def _floor_qps(ctrl: BMPC, step: Step):
             return
 
 
-def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_samples: int = 30, progress=None) -> dict:
+def _fastest(times: list[list[float]]) -> list[float]:
+    """Each step's fastest time over the passes (``times[p][i]``: pass p, step i)."""
+    return list(np.min(np.asarray(times), axis=0)) if times and times[0] else []
+
+
+def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_samples: int = 30, passes: int = 3, progress=None) -> dict:
+    if passes < 1:
+        raise ValueError(f"passes must be at least 1, got {passes}")
     ctrl = BMPC(cfg)
     capture = Capture()
     for i in range(n):
@@ -102,11 +118,19 @@ def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_sam
     mi = BMPC(cfg, mode="mixed-integer")
     rng = np.random.default_rng(seed)
     for c, steps in by_class.items():
-        sf_t, sf_q, fl_t, fl_q, bl_t = [], [], [], [], []
-        for step in steps:
-            plan = ctrl.plan(step.ego, step.obstacles, step.leader, on_course=step.on_course)
-            sf_t.append(plan.solve_time_s)
-            sf_q.append(plan.qps)
+        sf_t: list[list[float]] = []
+        bl_t: list[list[float]] = []
+        for _ in range(passes):
+            sf_p, sf_q, bl_p = [], [], []
+            for step in steps:
+                plan = ctrl.plan(step.ego, step.obstacles, step.leader, on_course=step.on_course)
+                sf_p.append(plan.solve_time_s)
+                sf_q.append(plan.qps)
+                bl_p.append(BaselineFSM(cfg).plan(step.ego, (), step.leader, step.pedestrians).solve_time_s)
+            sf_t.append(sf_p)
+            bl_t.append(bl_p)
+        fl_t, fl_q = [], []
+        for step in steps:  # one pass: the floor is only compared at the median, with side-fixed's first pass
             t0, count = time.perf_counter(), 0
             for batch in _floor_qps(ctrl, step):
                 for qp in batch:
@@ -114,11 +138,12 @@ def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_sam
                     count += 1
             fl_t.append(time.perf_counter() - t0)
             fl_q.append(count)
-            bl = BaselineFSM(cfg)
-            bl_t.append(bl.plan(step.ego, (), step.leader, step.pedestrians).solve_time_s)
-        blocks["bmpc_side_fixed"][c] = _stats(sf_t, sf_q)
+        blocks["bmpc_side_fixed"][c] = _stats(_fastest(sf_t), sf_q)
+        if steps:
+            first = _stats(sf_t[0])
+            blocks["bmpc_side_fixed"][c].update(first_pass_median_ms=first["median_ms"], first_pass_p99_ms=first["p99_ms"])
         blocks["clarabel_floor"][c] = _stats(fl_t, fl_q)
-        blocks["baseline"][c] = _stats(bl_t)
+        blocks["baseline"][c] = _stats(_fastest(bl_t))
         sample = [steps[j] for j in rng.choice(len(steps), size=min(mi_samples, len(steps)), replace=False)] if steps else []
         mi_t = [mi.plan(s.ego, s.obstacles, s.leader, on_course=s.on_course).solve_time_s for s in sample]
         blocks["bmpc_mixed_integer"][c] = _stats(mi_t)
@@ -128,7 +153,7 @@ def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_sam
     for c in CLASSES:
         sf, fl = blocks["bmpc_side_fixed"][c], blocks["clarabel_floor"][c]
         if sf.get("n") and fl.get("median_ms"):
-            ratio[c] = sf["median_ms"] / fl["median_ms"]
+            ratio[c] = sf["first_pass_median_ms"] / fl["median_ms"]  # one pass each
     sf = blocks["bmpc_side_fixed"]
     # issue 21's per-step targets (free, active); the rare hard class keeps the earlier 3 ms p99
     targets = {
@@ -155,6 +180,7 @@ def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_sam
         "blocks": blocks,
         "ratio_to_floor": ratio,
         "targets": {k: {"value": v, "limit": lim, "met": None if v is None else bool(v <= lim)} for k, (v, lim) in targets.items()},
+        "passes": passes,
         "paper_ms_per_solve": {"mean": 24.7, "sd": 3.1},
     }
 

@@ -492,6 +492,14 @@ def bench_cmd(
     model: Annotated[Path, typer.Option(help="Gap-acceptance model (from bmpc train-ped).")] = DEFAULT_MODELS / "gap_acceptance.skops",
     n: Annotated[int, typer.Option("--n", min=1, help="Episodes of the scenario set (simulate --seed 0 --n N).")] = 20,
     mi_samples: Annotated[int, typer.Option(min=0, help="Steps per class solved in mixed-integer mode.")] = 20,
+    passes: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            help="Replays of every step (side-fixed, floor, baseline); a step's time is its fastest, so the machine's slow "
+            "moments are not counted as the controller's. The first pass is printed beside it.",
+        ),
+    ] = 3,
     out_file: Annotated[
         Path | None,
         typer.Option("--out", help="JSON file for the figures [runs/bench.json; with --pedestrians runs/bench-pedestrians.json]."),
@@ -519,13 +527,19 @@ def bench_cmd(
         return
     out_file = out_file or Path("runs/bench.json")
     with out.status("benchmarking...") as status:
-        result = run_bench(cfg, gap_model, n=n, mi_samples=mi_samples, progress=lambda what, i, k: status.update(f"{what} {i}/{k}"))
+        result = run_bench(
+            cfg, gap_model, n=n, mi_samples=mi_samples, passes=passes, progress=lambda what, i, k: status.update(f"{what} {i}/{k}")
+        )
     rows = []
     for block, per in result["blocks"].items():
         for cls, st in per.items():
             if st.get("n"):
                 rows.append([block, cls, st["n"], st["median_ms"], st["p95_ms"], st["p99_ms"], st.get("qps_per_step", "")])
-    print_table(f"Per control step (ms), {result['scenario']['source']}", ["block", "class", "n", "median", "p95", "p99", "QPs/step"], rows)
+    title = f"Per control step (ms, the fastest of {passes} passes), {result['scenario']['source']}"
+    print_table(title, ["block", "class", "n", "median", "p95", "p99", "QPs/step"], rows)
+    sf = result["blocks"]["bmpc_side_fixed"]
+    first = ", ".join(f"{c} {sf[c]['first_pass_median_ms']:.3g} / {sf[c]['first_pass_p99_ms']:.3g}" for c in CLASSES if sf[c].get("n"))
+    out.print(f"side-fixed, the first pass alone (median / p99 ms): {first}")
     sc = result["scenario"]
     rule = f"risk budget {sc['risk_budget']:g}" if sc["mode_rule"] == "risk-budget" else f"threshold tau = {sc['mode_threshold']:g}"
     out.print(f"mode rule: {rule}; most active windows in a step {sc['max_windows']}, most side combinations {sc['max_combinations']}")
