@@ -27,7 +27,8 @@ so windows, each step has; the scenario records it with the most windows and sid
 
 JSON (``--out``, default ``runs/bench.json``): ``{"scenario": {...}, "blocks": {block: {class:
 {"n", "median_ms", "p95_ms", "p99_ms", "qps_per_step"}}} (side-fixed also "first_pass_median_ms",
-"first_pass_p99_ms"), "passes", "ratio_to_floor": {class: median
+"first_pass_p99_ms" and "iterations_per_step": the solvers' iterations, summed over a step's QPs, the
+unconstrained optimum counting one), "passes", "ratio_to_floor": {class: median
 side-fixed (first pass) / median floor}, "targets": {name: {"value", "limit", "met"}}}``.
 """
 
@@ -121,11 +122,12 @@ def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_sam
         sf_t: list[list[float]] = []
         bl_t: list[list[float]] = []
         for _ in range(passes):
-            sf_p, sf_q, bl_p = [], [], []
+            sf_p, sf_q, sf_i, bl_p = [], [], [], []
             for step in steps:
                 plan = ctrl.plan(step.ego, step.obstacles, step.leader, on_course=step.on_course)
                 sf_p.append(plan.solve_time_s)
                 sf_q.append(plan.qps)
+                sf_i.append(plan.iterations)
                 bl_p.append(BaselineFSM(cfg).plan(step.ego, (), step.leader, step.pedestrians).solve_time_s)
             sf_t.append(sf_p)
             bl_t.append(bl_p)
@@ -141,7 +143,9 @@ def run_bench(cfg: Config, model: Acceptance, n: int = 20, seed: int = 0, mi_sam
         blocks["bmpc_side_fixed"][c] = _stats(_fastest(sf_t), sf_q)
         if steps:
             first = _stats(sf_t[0])
-            blocks["bmpc_side_fixed"][c].update(first_pass_median_ms=first["median_ms"], first_pass_p99_ms=first["p99_ms"])
+            blocks["bmpc_side_fixed"][c].update(
+                first_pass_median_ms=first["median_ms"], first_pass_p99_ms=first["p99_ms"], iterations_per_step=float(np.mean(sf_i))
+            )
         blocks["clarabel_floor"][c] = _stats(fl_t, fl_q)
         blocks["baseline"][c] = _stats(_fastest(bl_t))
         sample = [steps[j] for j in rng.choice(len(steps), size=min(mi_samples, len(steps)), replace=False)] if steps else []

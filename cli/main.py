@@ -540,6 +540,8 @@ def bench_cmd(
     sf = result["blocks"]["bmpc_side_fixed"]
     first = ", ".join(f"{c} {sf[c]['first_pass_median_ms']:.3g} / {sf[c]['first_pass_p99_ms']:.3g}" for c in CLASSES if sf[c].get("n"))
     out.print(f"side-fixed, the first pass alone (median / p99 ms): {first}")
+    its = ", ".join(f"{c} {sf[c]['iterations_per_step']:.2f}" for c in CLASSES if sf[c].get("n"))
+    out.print(f"side-fixed, solver iterations per step: {its}")
     sc = result["scenario"]
     rule = f"risk budget {sc['risk_budget']:g}" if sc["mode_rule"] == "risk-budget" else f"threshold tau = {sc['mode_threshold']:g}"
     out.print(f"mode rule: {rule}; most active windows in a step {sc['max_windows']}, most side combinations {sc['max_combinations']}")

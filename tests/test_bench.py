@@ -30,6 +30,7 @@ def test_the_bench_replays_every_step_and_keeps_each_one_s_fastest_pass(cfg, mod
         fastest = times.min(axis=0)
         assert sf[c]["median_ms"] == pytest.approx(np.median(fastest)) and sf[c]["p99_ms"] == pytest.approx(np.percentile(fastest, 99))
         assert sf[c]["first_pass_median_ms"] == pytest.approx(np.median(times[0]))
+        assert sf[c]["iterations_per_step"] >= sf[c]["qps_per_step"] >= 1  # the unconstrained optimum counts one
         assert sf[c]["median_ms"] <= sf[c]["first_pass_median_ms"] and sf[c]["p99_ms"] <= sf[c]["first_pass_p99_ms"]
         assert result["blocks"]["clarabel_floor"][c]["n"] == result["blocks"]["baseline"][c]["n"] == per_class[c]
     assert per_class["free"] and per_class["active"]
