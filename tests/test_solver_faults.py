@@ -1,5 +1,6 @@
 """Whatever the QP solver does, plan() returns a valid plan: faults are injected one by one, for both backends."""
 
+import math
 from types import SimpleNamespace
 from typing import ClassVar
 
@@ -11,6 +12,7 @@ import pytest
 from bmpc import record
 from bmpc.config import load_config
 from bmpc.control import BMPC, EgoState
+from bmpc.control.qp import DAQP_INF
 from bmpc.sim.episode import run_episode
 from tests.control_scenarios import crossing_rect
 from tests.test_bmpc import check_plan
@@ -111,17 +113,17 @@ def test_episode_goes_on_and_the_recording_shows_the_fault(cfg, model, tmp_path)
     ctrl = BMPC(cfg)
     real, calls = ctrl.solve_qp, {"n": 0}
 
-    def sometimes_faulty(qp):
+    def sometimes_faulty(qp, beat=math.inf):
         calls["n"] += 1
         if calls["n"] % 97 == 0:  # every 97th QP hits DAQP's iteration limit
             fast = ctrl._fast[(False, False)]
-            saved = fast._solver, fast.free
-            fast._solver, fast._ready, fast.free = FaultyDaqp("iterations", cfg.horizon_steps), True, None
+            saved = fast._solver, fast.free, fast._bound  # the bound set in the real workspace's settings
+            fast._solver, fast._ready, fast.free, fast._bound = FaultyDaqp("iterations", cfg.horizon_steps), True, None, DAQP_INF
             try:
                 return fast.solve(qp)
             finally:
-                fast._solver, fast.free = saved
-        return real(qp)
+                fast._solver, fast.free, fast._bound = saved
+        return real(qp, beat)
 
     ctrl.solve_qp = sometimes_faulty
     log = run_episode(cfg, model, "bmpc", 0, 3, ctrl)

@@ -307,7 +307,7 @@ class DaqpQP(CompiledQP):
         settings = self._solver.settings
         settings["presolve"] = 0  # presolve drops rows that are redundant for the first data: later bounds would be lost
         self._solver.settings = settings
-        self._bound = DAQP_INF  # the fval_bound set in DAQP's settings
+        self._bound: float | None = DAQP_INF  # the fval_bound in DAQP's settings (None: unknown)
         self._chol_inv = c_inv  # L^{-1}, H = L L' (``_fval_bound``)
         self._ready = False
 
@@ -353,14 +353,15 @@ class DaqpQP(CompiledQP):
             bound = self._fval_bound(qp, theta, f, zp, q, beat) if beat < math.inf else DAQP_INF
             if bound != self._bound:  # a settings write only when it changes (inf for most QPs)
                 settings = self._solver.settings
-                settings["fval_bound"] = self._bound = bound
+                settings["fval_bound"] = bound
                 self._solver.settings = settings
+                self._bound = bound
             # a cold start each time: DAQP 0.11 warm-started from the previous working set can call a
             # primal-infeasible QP solved (seen in the tests), so the working set is cleared
             self._solver.update(f=f, bupper=upper, blower=lower, sense=self._sense)
             y, _, exitflag, info = self._solver.solve()
         except Exception as exc:  # a solver that raises is a fault of this step, not of the run
-            self._ready = False
+            self._ready, self._bound = False, None  # the next solve sets its bound again
             return infeasible(self.cfg, "error", 0, f"DAQP raised {type(exc).__name__}: {exc}")
         iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if exitflag == -1:
