@@ -329,7 +329,8 @@ class DaqpQP(CompiledQP):
         """``beat``: the cost of the best plan found so far (inf: none). Where DAQP runs, it stops
         as soon as its objective, which never decreases from one iteration to the next and bounds
         the optimum from below, is above ``beat`` plus a relative 1e-9 (``_fval_bound``): this QP
-        cannot have the lower cost then, and it is returned infeasible (status "NotBetter").
+        cannot have the lower cost then, and it is returned infeasible (status "NotBetter": no plan
+        cheaper than ``beat`` here, whether the QP is infeasible or dearer).
         A QP whose optimum is below ``beat``, or within that margin of it, is solved to its end,
         so the cheapest feasible QP of a step comes out as without the bound."""
         theta = self.theta(qp)
