@@ -496,8 +496,8 @@ def bench_cmd(
         int,
         typer.Option(
             min=1,
-            help="Replays of every step (side-fixed, floor, baseline); a step's time is its fastest, so the machine's slow "
-            "moments are not counted as the controller's. The first pass is printed beside it.",
+            help="Replays of every step (side-fixed and the baseline; the Clarabel floor runs once); a step's time is its "
+            "fastest, so the machine's slow moments are not counted as the controller's. The first pass is printed beside it.",
         ),
     ] = 3,
     out_file: Annotated[

@@ -181,12 +181,18 @@ class CompiledQP:
     def theta(self, qp: QPInput) -> np.ndarray:
         return self.data.theta(qp)
 
+    def constant_terms(self, qp: QPInput, theta: np.ndarray) -> tuple[float, float, float]:
+        """The parts of J beside the solver's objective: d0, D theta and ``objective_constant``
+        (``result`` adds them to it, in this order)."""
+        data = self.data
+        return data.d0, float(data.D @ theta), objective_constant(data.weights, self.cfg.horizon_steps, self.cfg.vehicle.v_ref, qp)
+
     def result(self, qp: QPInput, theta: np.ndarray, z: np.ndarray, obj: float, iters: int, status: str) -> QPResult:
         """A QPResult from the solver's z and objective (without d(theta) and the constant of J)."""
         cfg, n = self.cfg, self.cfg.horizon_steps
-        data = self.data
-        ix, iv, ia = data.ix
-        cost = float(obj) + data.d0 + float(data.D @ theta) + objective_constant(data.weights, n, cfg.vehicle.v_ref, qp)
+        ix, iv, ia = self.data.ix
+        d0, d_theta, constant = self.constant_terms(qp, theta)
+        cost = float(obj) + d0 + d_theta + constant
         if not (all_finite(z) and math.isfinite(cost)):
             return infeasible(cfg, status, iters, f"{type(self).__name__} returned NaN or inf ({status})")
         return QPResult(True, z[ix : ix + n + 1], z[iv : iv + n + 1], z[ia : ia + n], cost, iters, status)  # views of the solver's own z
@@ -317,11 +323,10 @@ class DaqpQP(CompiledQP):
         that objective in y plus 1/2 z_p'P z_p + q'z_p (z = z_p + N y) and the constants of
         ``result``. The margin, 1e-9 of the terms' sizes, is far above their rounding (about 1e-16
         of them), so a QP that could beat ``beat`` is never cut short."""
-        data, n = self.data, self.cfg.horizon_steps
         v = self._chol_inv @ f
         half_vv = 0.5 * float(v @ v)
         at_zp = 0.5 * float(zp @ csr_times(self._Psp, zp)) + float(q @ zp)
-        const = data.d0 + float(data.D @ theta) + objective_constant(data.weights, n, self.cfg.vehicle.v_ref, qp)
+        const = sum(self.constant_terms(qp, theta))
         terms = abs(beat) + abs(const) + abs(at_zp) + half_vv + 1.0
         return beat - const - at_zp + half_vv + 1e-9 * terms
 
